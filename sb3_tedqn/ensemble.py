@@ -1,0 +1,149 @@
+"""
+K frozen target snapshots, stored stacked along a leading member axis, evaluated in one batched call.
+
+The snapshots are buffers of a ``TargetEnsemble`` module that is a submodule of the policy, so
+``policy.state_dict()`` carries them (and their ring order) and they follow ``.to(device)``.
+"""
+
+from typing import Any
+
+import torch as th
+from torch import nn
+from torch.func import functional_call, vmap
+
+from sb3_tedqn.targets import recency_weights
+
+# Parameter-free modules that act elementwise, so they can be applied to a [K, batch, features] tensor.
+_ELEMENTWISE = (
+    nn.ReLU, nn.ReLU6, nn.LeakyReLU, nn.ELU, nn.SELU, nn.CELU, nn.GELU, nn.SiLU, nn.Mish, nn.Tanh,
+    nn.Sigmoid, nn.Softplus, nn.Hardtanh, nn.Hardswish, nn.Hardsigmoid, nn.Identity,
+)  # fmt: skip
+
+
+def _mlp_layers(template: nn.Module) -> list[nn.Module] | None:
+    """The layers of an SB3 ``QNetwork`` whose features extractor has no parameters and whose head is a plain MLP."""
+    q_net = getattr(template, "q_net", None)
+    extractor = getattr(template, "features_extractor", None)
+    if not isinstance(q_net, nn.Sequential) or extractor is None:
+        return None
+    if any(True for _ in extractor.parameters()) or any(True for _ in extractor.buffers()):
+        return None
+    layers = list(q_net)
+    if not all(isinstance(layer, (nn.Linear, *_ELEMENTWISE)) for layer in layers):
+        return None
+    return layers
+
+
+class TargetEnsemble(nn.Module):
+    """
+    A ring of ``n_members`` snapshots of a Q-network (the policy's ``q_net_target``, used as the template).
+
+    Start: every slot holds a copy of the initial network, but only one counts as present; each ``push``
+    adds one member until ``n_members`` are held, then replaces the oldest. The recency weights are
+    renormalised over the members present, so the ensemble grows from plain DQN into the full ensemble.
+
+    :param template: the network whose parameters and buffers are snapshotted (not registered here)
+    :param n_members: K, the number of snapshots kept
+    """
+
+    def __init__(self, template: nn.Module, n_members: int) -> None:
+        super().__init__()
+        self.n_members = n_members
+        self._template = [template]  # a list, so that the template is not registered as a submodule twice
+        self._names: list[str] = []
+        for name, tensor in [*template.named_parameters(), *template.named_buffers()]:
+            self._names.append(name)
+            self.register_buffer(self._key(name), tensor.detach().unsqueeze(0).repeat_interleave(n_members, dim=0).clone())
+        # Ring state: the slot of the newest member and how many members are held
+        self.newest = 0
+        self.n_present = 1
+        self._mlp = _mlp_layers(template)
+        self._use_vmap = True
+        self._weights_cache: dict[tuple[float, int, int, str], th.Tensor] = {}
+
+    @staticmethod
+    def _key(name: str) -> str:
+        return "member_" + name.replace(".", "__")
+
+    @property
+    def template(self) -> nn.Module:
+        return self._template[0]
+
+    def stacked(self) -> dict[str, th.Tensor]:
+        """Parameter / buffer name of the template -> [K, ...] stacked tensor."""
+        return {name: getattr(self, self._key(name)) for name in self._names}
+
+    def member_state(self, slot: int) -> dict[str, th.Tensor]:
+        """The parameters and buffers of one slot, as views."""
+        return {name: tensor[slot] for name, tensor in self.stacked().items()}
+
+    def ages(self) -> list[int]:
+        """The slots ordered from newest (i = 1) to oldest present member."""
+        return [(self.newest - age) % self.n_members for age in range(self.n_present)]
+
+    @th.no_grad()
+    def push(self, source: nn.Module) -> None:
+        """Copy ``source`` (same architecture as the template) into the ring as the newest member."""
+        slot = (self.newest + 1) % self.n_members
+        current = dict([*source.named_parameters(), *source.named_buffers()])
+        for name, tensor in self.stacked().items():
+            tensor[slot].copy_(current[name])
+        self.newest = slot
+        self.n_present = min(self.n_present + 1, self.n_members)
+
+    def weights(self, decay: float) -> th.Tensor:
+        """[K] recency weights per ring slot: λ^(age) normalised over the members present, 0 for empty slots."""
+        first = next(iter(self.stacked().values()))
+        key = (float(decay), self.newest, self.n_present, str(first.device))
+        cached = self._weights_cache.get(key)
+        if cached is None:
+            per_age = recency_weights(decay, self.n_present)
+            weights = th.zeros(self.n_members, dtype=th.float64)
+            for age, slot in enumerate(self.ages()):
+                weights[slot] = per_age[age]
+            if len(self._weights_cache) > 64:
+                self._weights_cache.clear()
+            cached = self._weights_cache[key] = weights.to(device=first.device, dtype=th.float32)
+        return cached
+
+    @th.no_grad()
+    def forward(self, obs: Any) -> th.Tensor:
+        """Q-values of every slot at ``obs``: [K, batch, n_actions], in one batched call."""
+        if self._mlp is not None:
+            return self._forward_mlp(obs)
+        if self._use_vmap:
+            try:
+                return vmap(self._call_member, in_dims=(0, None), randomness="different")(self.stacked(), obs)
+            except Exception:  # a module vmap cannot batch: fall back to a loop over the members (correct, slower)
+                self._use_vmap = False
+        return th.stack([self._call_member(self.member_state(slot), obs) for slot in range(self.n_members)])
+
+    def _call_member(self, state: dict[str, th.Tensor], obs: Any) -> th.Tensor:
+        return functional_call(self.template, state, (obs,))
+
+    def _forward_mlp(self, obs: Any) -> th.Tensor:
+        template = self.template
+        features = template.extract_features(obs, template.features_extractor)  # [batch, features]
+        hidden = features.unsqueeze(0).expand(self.n_members, *features.shape)  # [K, batch, features]
+        assert self._mlp is not None
+        for index, layer in enumerate(self._mlp):
+            if isinstance(layer, nn.Linear):
+                weight = getattr(self, self._key(f"q_net.{index}.weight"))  # [K, out, in]
+                if layer.bias is not None:
+                    bias = getattr(self, self._key(f"q_net.{index}.bias")).unsqueeze(1)  # [K, 1, out]
+                    hidden = th.baddbmm(bias, hidden, weight.transpose(1, 2))
+                else:
+                    hidden = th.bmm(hidden, weight.transpose(1, 2))
+            else:
+                hidden = layer(hidden)
+        return hidden
+
+    def get_extra_state(self) -> dict[str, int]:
+        return {"newest": self.newest, "n_present": self.n_present, "n_members": self.n_members}
+
+    def set_extra_state(self, state: dict[str, int]) -> None:
+        if state["n_members"] != self.n_members:
+            raise ValueError(f"Saved ensemble has {state['n_members']} members, this one {self.n_members}")
+        self.newest = int(state["newest"])
+        self.n_present = int(state["n_present"])
+        self._weights_cache.clear()

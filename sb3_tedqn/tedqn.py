@@ -1,0 +1,376 @@
+"""TEDQN (Chen et al. 2018): DQN with a temporal ensemble of K target snapshots and a blend of target estimators."""
+
+import math
+from collections.abc import Mapping
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DQN as SB3DQN
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, Schedule, TrainFreq
+from stable_baselines3.common.utils import FloatSchedule
+from stable_baselines3.common.vec_env import VecEnv
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_tedqn.buffers import DictNextActionReplayBuffer, NextActionReplayBuffer, _NextActionMixin
+from sb3_tedqn.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, TEDQNPolicy
+from sb3_tedqn.targets import ESTIMATORS, NEEDS_NEXT_ACTION, NEEDS_ONLINE_NEXT, blended_target
+
+SelfTEDQN = TypeVar("SelfTEDQN", bound="TEDQN")
+
+#: The default blend: the paper's three estimators with equal weight.
+DEFAULT_TARGET_MIX: dict[str, float] = {"dqn": 1 / 3, "sarsa": 1 / 3, "ddqn": 1 / 3}
+
+# Modules that behave differently in train and eval mode: with one of them in the online network, its pass
+# at s' cannot be fused with the pass at s (see ``TEDQN._online_q_values``).
+_MODE_DEPENDENT = (nn.modules.batchnorm._BatchNorm, nn.modules.dropout._DropoutNd, nn.modules.instancenorm._InstanceNorm, nn.RReLU)
+
+
+def check_n_targets(n_targets: Any) -> int:
+    if isinstance(n_targets, bool) or not isinstance(n_targets, (int, np.integer)) or n_targets < 1:
+        raise ValueError(f"`n_targets` must be an int >= 1 (the number K of target snapshots), got {n_targets!r}")
+    return int(n_targets)
+
+
+def check_target_decay(target_decay: Any) -> float | Schedule:
+    """λ: a float in (0, 1] or a callable of progress remaining (1 -> 0) returning one."""
+    if callable(target_decay):
+        for progress in (1.0, 0.5, 0.0):
+            check_target_decay(float(target_decay(progress)))
+        return target_decay
+    if isinstance(target_decay, bool) or not isinstance(target_decay, (int, float, np.floating, np.integer)):
+        raise ValueError(f"`target_decay` must be a float in (0, 1] or a schedule, got {target_decay!r}")
+    if not 0.0 < float(target_decay) <= 1.0 or math.isnan(target_decay):
+        raise ValueError(f"`target_decay` (λ) must lie in (0, 1], got {target_decay!r}")
+    return float(target_decay)
+
+
+def check_target_mix(target_mix: Any) -> dict[str, float]:
+    """β: estimator name -> weight >= 0, summing to 1. Returns only the estimators of positive weight."""
+    if not isinstance(target_mix, Mapping) or len(target_mix) == 0:
+        raise ValueError(f"`target_mix` must be a non-empty mapping from {ESTIMATORS} to weights, got {target_mix!r}")
+    mix: dict[str, float] = {}
+    for name, weight in target_mix.items():
+        if name not in ESTIMATORS:
+            raise ValueError(f"`target_mix`: unknown estimator {name!r}; accepted: {', '.join(ESTIMATORS)}")
+        if isinstance(weight, bool) or not isinstance(weight, (int, float, np.floating, np.integer)) or not weight >= 0:
+            raise ValueError(f"`target_mix[{name!r}]` must be a number >= 0, got {weight!r}")
+        if weight > 0:
+            mix[name] = float(weight)
+    total = sum(mix.values())
+    if not math.isclose(total, 1.0, rel_tol=0.0, abs_tol=1e-6):
+        raise ValueError(f"`target_mix` weights must sum to 1, got {total} from {dict(target_mix)}")
+    return mix
+
+
+class TEDQN(SB3DQN):
+    """
+    Temporal-ensemble DQN (TEDQN, Chen et al. 2018, "Ensemble Network Architecture for Deep Reinforcement Learning").
+
+    Every DQN argument keeps its meaning (see ``stable_baselines3.DQN``). The target network is replaced by the
+    K most recent snapshots, pushed at every target update (``target_update_interval``, soft with ``tau`` as in DQN)
+    and combined with recency weights w_i ∝ λ^(i-1); the TD target blends several estimators computed on that
+    ensemble. With ``n_targets=1, target_mix={"dqn": 1}`` training is bit-identical to ``stable_baselines3.DQN``.
+
+    :param n_targets: K >= 1, the number of target snapshots kept. The ensemble starts with one member
+        and grows by one at each target update until it holds K; weights are renormalised over the members held.
+    :param target_decay: λ in (0, 1], or a schedule (a callable of progress remaining, 1 -> 0): member i
+        (i = 1 the newest) weighs λ^(i-1) / Σ_j λ^(j-1). λ = 1 is the plain average (Averaged-DQN).
+    :param target_mix: β, estimator name -> weight (>= 0, summing to 1) over ``dqn``, ``sarsa``, ``ddqn`` and
+        ``expected_sarsa`` (ε-greedy on the online network with the current exploration rate). Estimators of
+        weight 0 are not computed.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
+    policy: TEDQNPolicy
+    target_decay_schedule: Schedule
+    #: Arguments a subclass (a baseline) fixes; a saved model whose values differ does not load into it.
+    _fixed_arguments: ClassVar[dict[str, Any]] = {}
+    _tb_log_name: ClassVar[str] = "TEDQN"
+
+    def __init__(
+        self,
+        policy: str | type[TEDQNPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 32,
+        tau: float = 1.0,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 4,
+        gradient_steps: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        target_update_interval: int = 10000,
+        exploration_fraction: float = 0.1,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.05,
+        max_grad_norm: float = 10,
+        n_targets: int = 3,
+        target_decay: float | Schedule = 1.0,
+        target_mix: Mapping[str, float] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        self.n_targets = check_n_targets(n_targets)
+        self.target_decay = check_target_decay(target_decay)
+        self.target_mix = check_target_mix(DEFAULT_TARGET_MIX if target_mix is None else target_mix)
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            target_update_interval=target_update_interval,
+            exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps,
+            exploration_final_eps=exploration_final_eps,
+            max_grad_norm=max_grad_norm,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        if _init_setup_model:
+            self._setup_model()
+
+    @property
+    def needs_next_actions(self) -> bool:
+        """Whether an estimator of the mix needs a_{t+1} from the replay buffer."""
+        return any(name in NEEDS_NEXT_ACTION for name in self.target_mix)
+
+    def _check_fixed_arguments(self) -> None:
+        for name, value in self._fixed_arguments.items():
+            if getattr(self, name) != value:
+                raise ValueError(
+                    f"{type(self).__name__} fixes {name}={value!r}, but this model has {name}={getattr(self, name)!r}: "
+                    "it was saved by another sb3_tedqn class; load it with that class (or with TEDQN)."
+                )
+
+    def _choose_replay_buffer(self) -> None:
+        if not self.needs_next_actions:
+            return
+        if self.n_steps > 1 and self.replay_buffer_class is None:
+            raise ValueError("The sarsa estimator does not support n-step returns (`n_steps` > 1): set n_steps=1.")
+        if self.replay_buffer_class is None:
+            dict_obs = isinstance(self.observation_space, spaces.Dict)
+            self.replay_buffer_class = DictNextActionReplayBuffer if dict_obs else NextActionReplayBuffer
+        elif not issubclass(self.replay_buffer_class, _NextActionMixin):
+            raise ValueError(
+                f"`target_mix` uses sarsa, which needs the next action of each transition, but "
+                f"`replay_buffer_class={self.replay_buffer_class.__name__}` cannot give it. Use "
+                "sb3_tedqn.buffers.NextActionReplayBuffer / DictNextActionReplayBuffer (or leave it None), "
+                "or a target_mix without sarsa."
+            )
+
+    def _setup_model(self) -> None:
+        self._check_fixed_arguments()
+        if isinstance(self.policy_class, type) and not issubclass(self.policy_class, TEDQNPolicy):
+            raise ValueError(
+                f"{type(self).__name__} needs a TEDQNPolicy (MlpPolicy, CnnPolicy, MultiInputPolicy of sb3_tedqn), "
+                f"got {self.policy_class.__name__}. A model saved by stable_baselines3.DQN loads with "
+                "stable_baselines3.DQN.load, not with an sb3_tedqn class."
+            )
+        self._choose_replay_buffer()
+        user_policy_kwargs = self.policy_kwargs
+        # n_targets reaches the policy without being saved in policy_kwargs: so that a TEDQN file loaded into
+        # stable_baselines3.DQN fails with TEDQNPolicy's clear message instead of training a plain DQN
+        self.policy_kwargs = {**user_policy_kwargs, "n_targets": self.n_targets}
+        try:
+            super()._setup_model()
+        finally:
+            self.policy_kwargs = user_policy_kwargs
+        self.target_decay_schedule = FloatSchedule(self.target_decay)
+        self._fuse_online = not any(isinstance(module, _MODE_DEPENDENT) for module in self.q_net.modules())
+
+    def _on_step(self) -> None:
+        super()._on_step()
+        # The same condition as DQN's target update, which has just run
+        if self._n_calls % max(self.target_update_interval // self.n_envs, 1) == 0:
+            self.policy.target_ensemble.push(self.q_net_target)
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        train_freq: TrainFreq,
+        replay_buffer: ReplayBuffer,
+        action_noise: Any = None,
+        learning_starts: int = 0,
+        log_interval: int | None = None,
+    ) -> RolloutReturn:
+        rollout = super().collect_rollouts(env, callback, train_freq, replay_buffer, action_noise, learning_starts, log_interval)
+        if not rollout.continue_training and isinstance(replay_buffer, _NextActionMixin):
+            # A callback stopped training after env.step() and before the step was stored (SB3 #2056)
+            replay_buffer.break_chain()
+        return rollout
+
+    def _target_q_values(self, next_observations: Any) -> th.Tensor:
+        """Every snapshot at s': [K, batch, n_actions]. K = 1 runs the target network itself, as DQN does."""
+        if self.n_targets == 1:
+            return self.q_net_target(next_observations).unsqueeze(0)
+        return self.policy.target_ensemble(next_observations)
+
+    def _online_q_values(self, observations: Any, next_observations: Any, need_next: bool) -> tuple[th.Tensor, th.Tensor | None]:
+        """
+        Online Q at s (with gradient) and, if needed, at s' (without). Where the network has no module whose
+        behaviour depends on train/eval mode, both run in one fused pass; otherwise the pass at s' runs in eval
+        mode, as the behaviour policy does (no BatchNorm statistics updated, no dropout drawn).
+        """
+        if not need_next:
+            return self.q_net(observations), None
+        if self._fuse_online:
+            if isinstance(observations, dict):
+                joint: Any = {key: th.cat([observations[key], next_observations[key]]) for key in observations}
+            else:
+                joint = th.cat([observations, next_observations])
+            both = self.q_net(joint)
+            batch = both.shape[0] // 2
+            return both[:batch], both[batch:].detach()
+        self.q_net.set_training_mode(False)
+        with th.no_grad():
+            online_next = self.q_net(next_observations)
+        self.q_net.set_training_mode(True)
+        return self.q_net(observations), online_next
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        # Switch to train mode (this affects batch norm / dropout)
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        ensemble = self.policy.target_ensemble
+        weights = ensemble.weights(self.target_decay_schedule(self._current_progress_remaining))
+        need_online_next = any(name in NEEDS_ONLINE_NEXT for name in self.target_mix)
+        need_next_actions = self.needs_next_actions
+
+        losses = []
+        for step in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            # For n-step replay, the discount factor is gamma**n_steps (when no early termination)
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+
+            with th.no_grad():
+                member_q = self._target_q_values(replay_data.next_observations)  # [K, batch, n_actions]
+            current_q_all, online_next_q = self._online_q_values(
+                replay_data.observations, replay_data.next_observations, need_online_next
+            )
+            with th.no_grad():
+                target_q, per_estimator = blended_target(
+                    replay_data.rewards,
+                    replay_data.dones,
+                    discounts,
+                    member_q,
+                    weights,
+                    self.target_mix,
+                    online_next_q=online_next_q,
+                    next_actions=replay_data.next_actions if need_next_actions else None,  # type: ignore[union-attr]
+                    next_action_valid=replay_data.next_action_valid if need_next_actions else None,  # type: ignore[union-attr]
+                    exploration_rate=self.exploration_rate,
+                )
+
+            # Q-values of the actions taken, and the Huber loss as in DQN
+            current_q = th.gather(current_q_all, dim=1, index=replay_data.actions.long())
+            loss = F.smooth_l1_loss(current_q, target_q)
+            losses.append(loss.item())
+
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+
+            if step == gradient_steps - 1:
+                self._record_diagnostics(current_q, target_q, per_estimator, member_q, weights)
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", np.mean(losses))
+
+    @th.no_grad()
+    def _record_diagnostics(
+        self,
+        current_q: th.Tensor,
+        target_q: th.Tensor,
+        per_estimator: dict[str, th.Tensor],
+        member_q: th.Tensor,
+        weights: th.Tensor,
+    ) -> None:
+        """Logged from the last gradient step of each ``train()`` call (see README, "Logged metrics")."""
+        present = self.policy.target_ensemble.ages() if self.n_targets > 1 else [0]
+        members = member_q[present]  # [n_present, batch, n_actions], newest first
+        ensemble_q = th.einsum("k,kba->ba", weights[present], members) if len(present) > 1 else members[0]
+        bootstrap_action = ensemble_q.argmax(dim=1)  # the greedy action of Q_T at s'
+        at_action = members[:, th.arange(members.shape[1]), bootstrap_action]  # [n_present, batch]
+        spread = at_action.std(dim=0, unbiased=False).mean()
+        names = list(per_estimator)
+        values = th.stack([current_q.mean(), target_q.mean(), spread, *[per_estimator[n].mean() for n in names]]).tolist()
+        self.logger.record("train/q_online", values[0])
+        self.logger.record("train/target", values[1])
+        self.logger.record("train/member_spread", values[2])
+        for name, value in zip(names, values[3:], strict=True):
+            self.logger.record(f"train/target_{name}", value)
+        self.logger.record("train/n_targets_held", len(present))
+
+    def learn(
+        self: SelfTEDQN,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfTEDQN:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=self._tb_log_name if tb_log_name is None else tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "target_decay_schedule", "_fuse_online"]
+
+    # Checkpoints that resume exactly (see sb3_tedqn.checkpoint)
+    def save_checkpoint(self, path: str) -> None:
+        """Save the model, its replay buffer, every RNG state and (when picklable) the env, to resume exactly."""
+        from sb3_tedqn.checkpoint import save_checkpoint
+
+        save_checkpoint(self, path)
+
+    @classmethod
+    def load_checkpoint(cls: type[SelfTEDQN], path: str, env: GymEnv | None = None, device: th.device | str = "auto") -> SelfTEDQN:
+        """Load what ``save_checkpoint`` wrote; with ``env=None`` the saved env (if any) is restored."""
+        from sb3_tedqn.checkpoint import load_checkpoint
+
+        return load_checkpoint(cls, path, env=env, device=device)
+
+
