@@ -116,7 +116,9 @@ class NextActionReplayBuffer(_NextActionMixin, ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
     ):
-        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination)
+        super().__init__(
+            buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination
+        )
         self._init_next_actions()
 
     def _continues(self, obs: np.ndarray, prev: int) -> np.ndarray:
@@ -170,7 +172,9 @@ class DictNextActionReplayBuffer(_NextActionMixin, DictReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
     ):
-        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination)
+        super().__init__(
+            buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination
+        )
         self._init_next_actions()
 
     def _continues(self, obs: dict[str, np.ndarray], prev: int) -> np.ndarray:  # type: ignore[override]
@@ -197,7 +201,9 @@ class DictNextActionReplayBuffer(_NextActionMixin, DictReplayBuffer):
     ) -> DictNextActionReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
         obs = self._normalize_obs({key: obs[batch_inds, env_indices, :] for key, obs in self.observations.items()}, env)
-        next_obs = self._normalize_obs({key: obs[batch_inds, env_indices, :] for key, obs in self.next_observations.items()}, env)
+        next_obs = self._normalize_obs(
+            {key: obs[batch_inds, env_indices, :] for key, obs in self.next_observations.items()}, env
+        )
         assert isinstance(obs, dict) and isinstance(next_obs, dict)
         dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
         next_actions, valid = self._next_action_fields(batch_inds, env_indices)

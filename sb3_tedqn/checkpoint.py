@@ -60,7 +60,8 @@ def save_checkpoint(model: BaseAlgorithm, path: str) -> None:
         try:
             env_bytes = cloudpickle.dumps(model.get_env())
         except Exception as error:  # an env with open files or C handles: resumed runs start new episodes
-            warnings.warn(f"The training env could not be pickled ({error}); a resumed run starts with a reset env.")
+            message = f"The training env could not be pickled ({error}); a resumed run starts with a reset env."
+            warnings.warn(message, stacklevel=2)
         with open(os.path.join(tmp, "state.pkl"), "wb") as file:
             pickle.dump({"rng": _rng_states(model), "env": env_bytes}, file)
         old = path + ".old"
@@ -72,7 +73,9 @@ def save_checkpoint(model: BaseAlgorithm, path: str) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def load_checkpoint(cls: type[SelfAlgorithm], path: str, env: GymEnv | None = None, device: th.device | str = "auto") -> SelfAlgorithm:
+def load_checkpoint(
+    cls: type[SelfAlgorithm], path: str, env: GymEnv | None = None, device: th.device | str = "auto"
+) -> SelfAlgorithm:
     """
     Load a checkpoint written by ``save_checkpoint``. With ``env=None`` the saved env is restored and training
     continues where it stopped (``learn(..., reset_num_timesteps=False)``); with another env it is reset.

@@ -8,6 +8,7 @@ The snapshots are buffers of a ``TargetEnsemble`` module that is a submodule of 
 from typing import Any
 
 import torch as th
+from stable_baselines3.dqn.policies import QNetwork
 from torch import nn
 from torch.func import functional_call, vmap
 
@@ -46,7 +47,7 @@ class TargetEnsemble(nn.Module):
     :param n_members: K, the number of snapshots kept
     """
 
-    def __init__(self, template: nn.Module, n_members: int) -> None:
+    def __init__(self, template: QNetwork, n_members: int) -> None:
         super().__init__()
         self.n_members = n_members
         self._template = [template]  # a list, so that the template is not registered as a submodule twice
@@ -66,7 +67,7 @@ class TargetEnsemble(nn.Module):
         return "member_" + name.replace(".", "__")
 
     @property
-    def template(self) -> nn.Module:
+    def template(self) -> QNetwork:
         return self._template[0]
 
     def stacked(self) -> dict[str, th.Tensor]:

@@ -28,7 +28,12 @@ DEFAULT_TARGET_MIX: dict[str, float] = {"dqn": 1 / 3, "sarsa": 1 / 3, "ddqn": 1 
 
 # Modules that behave differently in train and eval mode: with one of them in the online network, its pass
 # at s' cannot be fused with the pass at s (see ``TEDQN._online_q_values``).
-_MODE_DEPENDENT = (nn.modules.batchnorm._BatchNorm, nn.modules.dropout._DropoutNd, nn.modules.instancenorm._InstanceNorm, nn.RReLU)
+_MODE_DEPENDENT = (
+    nn.modules.batchnorm._BatchNorm,
+    nn.modules.dropout._DropoutNd,
+    nn.modules.instancenorm._InstanceNorm,
+    nn.RReLU,
+)
 
 
 def check_n_targets(n_targets: Any) -> int:
@@ -228,7 +233,9 @@ class TEDQN(SB3DQN):
         learning_starts: int = 0,
         log_interval: int | None = None,
     ) -> RolloutReturn:
-        rollout = super().collect_rollouts(env, callback, train_freq, replay_buffer, action_noise, learning_starts, log_interval)
+        rollout = super().collect_rollouts(
+            env, callback, train_freq, replay_buffer, action_noise, learning_starts, log_interval
+        )
         if not rollout.continue_training and isinstance(replay_buffer, _NextActionMixin):
             # A callback stopped training after env.step() and before the step was stored (SB3 #2056)
             replay_buffer.break_chain()
@@ -240,7 +247,9 @@ class TEDQN(SB3DQN):
             return self.q_net_target(next_observations).unsqueeze(0)
         return self.policy.target_ensemble(next_observations)
 
-    def _online_q_values(self, observations: Any, next_observations: Any, need_next: bool) -> tuple[th.Tensor, th.Tensor | None]:
+    def _online_q_values(
+        self, observations: Any, next_observations: Any, need_next: bool
+    ) -> tuple[th.Tensor, th.Tensor | None]:
         """
         Online Q at s (with gradient) and, if needed, at s' (without). Where the network has no module whose
         behaviour depends on train/eval mode, both run in one fused pass; otherwise the pass at s' runs in eval
@@ -367,10 +376,10 @@ class TEDQN(SB3DQN):
         save_checkpoint(self, path)
 
     @classmethod
-    def load_checkpoint(cls: type[SelfTEDQN], path: str, env: GymEnv | None = None, device: th.device | str = "auto") -> SelfTEDQN:
+    def load_checkpoint(
+        cls: type[SelfTEDQN], path: str, env: GymEnv | None = None, device: th.device | str = "auto"
+    ) -> SelfTEDQN:
         """Load what ``save_checkpoint`` wrote; with ``env=None`` the saved env (if any) is restored."""
         from sb3_tedqn.checkpoint import load_checkpoint
 
         return load_checkpoint(cls, path, env=env, device=device)
-
-

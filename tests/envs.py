@@ -16,7 +16,10 @@ class DictObsEnv(gym.Env):
         self.action_space = spaces.Discrete(2)
 
     def _obs(self):
-        return {"position": np.array([self.pos / self.size], np.float32), "noise": self.np_random.uniform(-1, 1, 2).astype(np.float32)}
+        return {
+            "position": np.array([self.pos / self.size], np.float32),
+            "noise": self.np_random.uniform(-1, 1, 2).astype(np.float32),
+        }
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -45,4 +48,10 @@ class ImageEnv(gym.Env):
 
     def step(self, action):
         self.t += 1
-        return self.np_random.integers(0, 255, (36, 36, 1), dtype=np.uint8), float(action == 1), False, self.t >= self.max_steps, {}
+        return (
+            self.np_random.integers(0, 255, (36, 36, 1), dtype=np.uint8),
+            float(action == 1),
+            False,
+            self.t >= self.max_steps,
+            {},
+        )

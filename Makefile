@@ -1,0 +1,25 @@
+SHELL := /bin/bash
+PY ?= python
+
+.PHONY: install test test-all lint format type commit-checks
+
+install:  ## set up a fresh checkout (virtual environment in .venv)
+	python3 -m venv .venv && . .venv/bin/activate && pip install -q --upgrade pip \
+	  && pip install -q -c constraints.txt torch==2.13.0 && pip install -q -c constraints.txt -e ".[dev,box2d]"
+
+test:  ## the test suite CI runs (slow tests deselected)
+	$(PY) -m pytest -q
+
+test-all:  ## every test, the slow ones too
+	$(PY) -m pytest -q -m ""
+
+lint:
+	$(PY) -m ruff check sb3_tedqn tests examples benchmarks
+
+format:
+	$(PY) -m ruff format sb3_tedqn tests examples benchmarks
+
+type:
+	$(PY) -m mypy sb3_tedqn
+
+commit-checks: format type lint

@@ -1,0 +1,52 @@
+"""Train a TEDQN agent on CartPole-v1, save it, load it back and evaluate it.
+
+python examples/quickstart.py                 # 40k steps, about 30 s on one CPU core
+python examples/quickstart.py --steps 2000    # a smoke run
+"""
+
+import argparse
+import os
+import tempfile
+
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from sb3_tedqn import TEDQN
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=40_000, help="training timesteps")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=os.path.join(tempfile.gettempdir(), "tedqn_cartpole.zip"), help="where to save")
+    args = parser.parse_args()
+
+    model = TEDQN(
+        "MlpPolicy",
+        make_vec_env("CartPole-v1", seed=args.seed),
+        n_targets=3,  # K: the three most recent target snapshots
+        target_decay=1.0,  # λ: their plain average
+        target_mix={"dqn": 1 / 3, "sarsa": 1 / 3, "ddqn": 1 / 3},  # β: the paper's three estimators
+        learning_rate=2.3e-3,
+        batch_size=64,
+        buffer_size=50_000,
+        learning_starts=min(1_000, args.steps // 2),
+        target_update_interval=100,
+        train_freq=4,
+        exploration_fraction=0.16,
+        exploration_final_eps=0.04,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=args.seed,
+        verbose=0,
+    )
+    model.learn(args.steps, progress_bar=False)
+    model.save(args.out)
+    print(f"saved to {args.out}")
+
+    loaded = TEDQN.load(args.out)
+    mean, std = evaluate_policy(loaded, make_vec_env("CartPole-v1", seed=args.seed + 100), n_eval_episodes=10)
+    print(f"evaluation over 10 episodes: {mean:.1f} ± {std:.1f}")
+
+
+if __name__ == "__main__":
+    main()
