@@ -1,0 +1,136 @@
+# Hyperparameters of stable_baselines3.DQN itself (the zoo's class), with the same values as dqn.yml
+# rl_zoo3 format. Every algorithm of this package shares the values of an env except the ensemble's own
+# arguments (n_targets, target_decay, target_mix), so runs compare like for like.
+# These files are code: rl_zoo3 evaluates policy_kwargs strings. Only run files you trust.
+
+# Own setting, measured (tests/test_learning.py: TEDQN K=3 reaches 500 at 40k steps, seed 0). Differs from
+# RL Zoo's tuned DQN (train_freq 256, gradient_steps 128, target update every 10 steps): there the K snapshots
+# pushed between two training bursts are copies of one network and TEDQN collapses into DQN. Here a snapshot is
+# pushed every 100 env steps = 25 gradient steps, so the members differ (see train/member_spread).
+# Other values (learning rate, batch, exploration, gamma) are the zoo's tuned DQN values; net_arch [64, 64].
+CartPole-v1:
+  n_timesteps: !!float 5e4
+  policy: 'MlpPolicy'
+  learning_rate: !!float 2.3e-3
+  batch_size: 64
+  buffer_size: 100000
+  learning_starts: 1000
+  gamma: 0.99
+  target_update_interval: 100
+  train_freq: 4
+  gradient_steps: 1
+  exploration_fraction: 0.16
+  exploration_final_eps: 0.04
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+# RL Zoo 2.9.2's tuned DQN values (rl_zoo3/hyperparams/dqn.yml). A snapshot every 600 env steps = 300
+# gradient steps apart: the members differ.
+MountainCar-v0:
+  n_timesteps: !!float 1.2e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 4e-3
+  batch_size: 128
+  buffer_size: 10000
+  learning_starts: 1000
+  gamma: 0.98
+  target_update_interval: 600
+  train_freq: 16
+  gradient_steps: 8
+  exploration_fraction: 0.2
+  exploration_final_eps: 0.07
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+# RL Zoo 2.9.2's tuned DQN values. A snapshot every 250 env steps = 250 gradient steps apart.
+Acrobot-v1:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 6.3e-4
+  batch_size: 128
+  buffer_size: 50000
+  learning_starts: 0
+  gamma: 0.99
+  target_update_interval: 250
+  train_freq: 4
+  gradient_steps: -1
+  exploration_fraction: 0.12
+  exploration_final_eps: 0.1
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+# RL Zoo 2.9.2's tuned DQN values (needs the box2d extra: pip install "sb3-tedqn[box2d]").
+LunarLander-v3:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 6.3e-4
+  batch_size: 128
+  buffer_size: 50000
+  learning_starts: 0
+  gamma: 0.99
+  target_update_interval: 250
+  train_freq: 4
+  gradient_steps: -1
+  exploration_fraction: 0.12
+  exploration_final_eps: 0.1
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+# The paper's own setting (Chen et al. 2018, section 4.1): Adam, learning rate 1e-5, batch 32, target update
+# every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_fraction = 5000 / n_timesteps),
+# replay memory 10,000. Not given by the paper, chosen here: gamma 0.99, one gradient step per env step,
+# net_arch [64, 64], learning_starts 1000, and the budget n_timesteps (the paper ran 10,000 episodes).
+# Episode cap: the gymnasium env's own (500 steps).
+paper/CartPole-v1:
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-5
+  batch_size: 32
+  buffer_size: 10000
+  learning_starts: 1000
+  gamma: 0.99
+  target_update_interval: 300
+  train_freq: 1
+  gradient_steps: 1
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.01
+  exploration_fraction: 0.01
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+# The paper's own setting (Chen et al. 2018, section 4.1): Adam, learning rate 1e-5, batch 32, target update
+# every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_fraction = 5000 / n_timesteps),
+# replay memory 10,000. Not given by the paper, chosen here: gamma 0.99, one gradient step per env step,
+# net_arch [64, 64], learning_starts 1000, and the budget n_timesteps (the paper ran 10,000 episodes).
+# Episode cap: the gymnasium env's own (200 steps).
+paper/MountainCar-v0:
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-5
+  batch_size: 32
+  buffer_size: 10000
+  learning_starts: 1000
+  gamma: 0.99
+  target_update_interval: 300
+  train_freq: 1
+  gradient_steps: 1
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.01
+  exploration_fraction: 0.01
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+# The paper's own setting (Chen et al. 2018, section 4.1): Adam, learning rate 1e-5, batch 32, target update
+# every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_fraction = 5000 / n_timesteps),
+# replay memory 10,000. Not given by the paper, chosen here: gamma 0.99, one gradient step per env step,
+# net_arch [64, 64], learning_starts 1000, and the budget n_timesteps (the paper ran 10,000 episodes).
+# Episode cap: the gymnasium env's own (1000 steps).
+paper/LunarLander-v3:
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-5
+  batch_size: 32
+  buffer_size: 10000
+  learning_starts: 1000
+  gamma: 0.99
+  target_update_interval: 300
+  train_freq: 1
+  gradient_steps: 1
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.01
+  exploration_fraction: 0.01
+  policy_kwargs: "dict(net_arch=[64, 64])"

@@ -1,0 +1,3 @@
+from sb3_tedqn.cli import main
+
+main()

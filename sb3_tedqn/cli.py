@@ -1,0 +1,107 @@
+"""
+The ``sb3-tedqn`` command (also ``python -m sb3_tedqn``).
+
+    sb3-tedqn train --algo tedqn --env CartPole-v1 --seed 0 -tb runs/   rl_zoo3's train, this package registered
+    sb3-tedqn enjoy --algo tedqn --env CartPole-v1 -f logs/             rl_zoo3's enjoy (replay / evaluate)
+    sb3-tedqn tune  --algo tedqn --env CartPole-v1 --n-trials 20        rl_zoo3's train -optimize (optuna)
+
+Every rl_zoo3 flag of those commands is accepted. Added here: ``--setting NAME`` picks the hyperparameter entry
+``NAME/<env>`` (for example ``--setting paper``) instead of ``<env>``. Without ``-conf``, the hyperparameters
+come from this package's files (``sb3_tedqn/hyperparams/<algo>.yml``), validated before any training starts.
+In this command, ``dqn`` is sb3_tedqn.DQN (same maths as SB3's, one code path with TEDQN); ``sb3_dqn`` is
+stable_baselines3.DQN itself.
+"""
+
+import argparse
+import os
+import sys
+import tempfile
+from collections.abc import Sequence
+
+import yaml
+
+from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, register, validate_hyperparams
+from sb3_tedqn.zoo.hyperparams import entry_name, load_entry
+
+
+def _pre_parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--algo", default="tedqn")
+    parser.add_argument("--env", default="CartPole-v1")
+    parser.add_argument("-conf", "--conf-file", default=None)
+    parser.add_argument("--setting", default=None)
+    known, _ = parser.parse_known_args(argv)
+    rest = list(argv)
+    if known.setting is not None:  # --setting is ours, not the zoo's
+        index = rest.index("--setting")
+        del rest[index : index + 2]
+    return known, rest
+
+
+def prepare_train_argv(argv: Sequence[str]) -> list[str]:
+    """Validate the hyperparameters and return the argv for rl_zoo3's train (with ``-conf`` added)."""
+    known, rest = _pre_parse(argv)
+    if "-h" in rest or "--help" in rest:
+        return rest
+    if known.algo not in ZOO_ALGOS:
+        raise HyperparameterError(f"Unknown algorithm {known.algo!r}; this package runs: {', '.join(ZOO_ALGOS)}")
+    path = known.conf_file or str(hyperparams_file(known.algo))
+    if path.endswith((".yml", ".yaml")):
+        validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting)
+        if known.setting:  # rl_zoo3 looks entries up by env id: hand it a file with that one entry
+            entry = load_entry(path, known.env, known.setting)
+            handle, path = tempfile.mkstemp(prefix=f"{known.algo}-{known.setting}-", suffix=".yml")
+            with os.fdopen(handle, "w") as file:
+                yaml.safe_dump({known.env: entry}, file)
+            print(f"Using hyperparameter entry {entry_name(known.env, known.setting)!r}")
+    if known.conf_file is None or known.setting:
+        rest = [arg for arg in rest]
+        for flag in ("-conf", "--conf-file"):
+            if flag in rest:
+                index = rest.index(flag)
+                del rest[index : index + 2]
+        rest += ["-conf", path]
+    return rest
+
+
+def _run_zoo_train(argv: list[str]) -> None:
+    from rl_zoo3.train import train
+
+    sys.argv = ["sb3-tedqn train", *argv]
+    train()
+
+
+def _run_zoo_enjoy(argv: list[str]) -> None:
+    from rl_zoo3.enjoy import enjoy
+
+    sys.argv = ["sb3-tedqn enjoy", *argv]
+    enjoy()
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    commands = ("train", "enjoy", "tune", "compare", "report")
+    if not argv or argv[0] not in commands:
+        print(__doc__)
+        sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
+    command, rest = argv[0], argv[1:]
+    if command in ("compare", "report"):
+        from sb3_tedqn.compare.cli import main as compare_main
+
+        compare_main([command, *rest])
+        return
+    register()
+    try:
+        if command == "enjoy":
+            _run_zoo_enjoy(rest)
+            return
+        if command == "tune" and "-optimize" not in rest and "--optimize-hyperparameters" not in rest:
+            rest = [*rest, "-optimize"]
+        _run_zoo_train(prepare_train_argv(rest))
+    except HyperparameterError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

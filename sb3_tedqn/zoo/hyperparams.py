@@ -1,0 +1,107 @@
+"""
+The packaged hyperparameter files and their validation.
+
+The files are rl_zoo3-format YAML, one per algorithm, one entry per env id; entries named ``<setting>/<env id>``
+(for example ``paper/CartPole-v1``) are alternative settings picked with ``--setting``. Like the zoo's, they
+are code: rl_zoo3 ``eval``s ``policy_kwargs``, ``replay_buffer_class`` and ``replay_buffer_kwargs`` strings
+and imports ``env_wrapper`` / ``callback`` classes by name. Only use files you trust.
+"""
+
+import difflib
+import inspect
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_tedqn.tedqn import TEDQN, check_n_targets, check_target_decay, check_target_mix
+
+# Keys rl_zoo3 handles itself (exp_manager._preprocess_hyperparams and its helpers)
+ZOO_KEYS = frozenset(
+    {"n_timesteps", "n_envs", "policy", "env_kwargs", "monitor_kwargs", "frame_stack", "env_wrapper",
+     "vec_env_wrapper", "callback", "normalize", "normalize_kwargs"}
+)  # fmt: skip
+# TEDQN arguments a YAML entry must not set (the zoo sets them itself)
+_NOT_FROM_YAML = frozenset({"self", "policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
+
+
+class HyperparameterError(ValueError):
+    """A hyperparameter file that cannot run: names the file, the entry and the key."""
+
+
+def hyperparams_dir() -> Path:
+    """The folder of the packaged YAML files (inside the installed package; the repo's ``hyperparams/``)."""
+    return Path(str(resources.files("sb3_tedqn") / "hyperparams"))
+
+
+def hyperparams_file(algo: str) -> Path:
+    path = hyperparams_dir() / f"{algo}.yml"
+    if not path.is_file():
+        known = sorted(p.stem for p in hyperparams_dir().glob("*.yml"))
+        raise HyperparameterError(f"No hyperparameter file for algorithm {algo!r} in {hyperparams_dir()}; known: {known}")
+    return path
+
+
+def entry_name(env_id: str, setting: str | None = None) -> str:
+    return env_id if not setting else f"{setting}/{env_id}"
+
+
+def load_entry(path: Path | str, env_id: str, setting: str | None = None) -> dict[str, Any]:
+    with open(path) as file:
+        entries = yaml.safe_load(file) or {}
+    name = entry_name(env_id, setting)
+    if name not in entries:
+        available = ", ".join(sorted(entries))
+        raise HyperparameterError(f"{path}: no entry {name!r} (entries: {available})")
+    return dict(entries[name])
+
+
+def _is_number(value: Any) -> bool:
+    return (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and not (isinstance(value, float) and math.isnan(value))
+    )
+
+
+def validate_hyperparams(path: Path | str, algo_class: type[Any], env_id: str, setting: str | None = None) -> dict[str, Any]:
+    """
+    Check one entry before anything trains: every key is a zoo key or an argument of ``algo_class``, and the
+    values of TEDQN's own arguments (and the numeric DQN ones) are acceptable. Returns the entry.
+    """
+    entry = load_entry(path, env_id, setting)
+    where = f"{path}, entry {entry_name(env_id, setting)!r}"
+    if "n_timesteps" not in entry:
+        raise HyperparameterError(f"{where}: missing key 'n_timesteps'")
+    if not _is_number(entry["n_timesteps"]) or entry["n_timesteps"] <= 0:
+        raise HyperparameterError(f"{where}, key 'n_timesteps': expected a positive number, got {entry['n_timesteps']!r}")
+    signature = inspect.signature(algo_class)
+    if any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values()):  # a baseline: TEDQN's signature, less the fixed
+        parameters = dict(inspect.signature(TEDQN.__init__).parameters)
+        for fixed in getattr(algo_class, "_fixed_arguments", {}):
+            parameters.pop(fixed, None)
+    else:
+        parameters = dict(signature.parameters)
+    accepted = (set(parameters) - _NOT_FROM_YAML) | ZOO_KEYS
+    for key, value in entry.items():
+        if key not in accepted:
+            close = difflib.get_close_matches(key, accepted, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise HyperparameterError(f"{where}: unknown key {key!r} for {algo_class.__name__}{hint}")
+        try:
+            if key == "n_targets":
+                check_n_targets(value)
+            elif key == "target_decay":
+                check_target_decay(value)
+            elif key == "target_mix":
+                check_target_mix(value)
+        except ValueError as error:
+            raise HyperparameterError(f"{where}, key {key!r}: {error}") from error
+        default = parameters[key].default if key in parameters else None
+        schedule = key == "learning_rate" and isinstance(value, str) and value.startswith("lin_")
+        frequency = key == "train_freq" and isinstance(value, list) and len(value) == 2
+        if _is_number(default) and not (_is_number(value) or schedule or frequency):
+            raise HyperparameterError(f"{where}, key {key!r}: expected a number, got {value!r}")
+    return entry

@@ -1,0 +1,138 @@
+"""The zoo path end to end through the real entry point, on tiny budgets, and the hyperparameter files."""
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import optuna
+import pytest
+import yaml
+
+from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, validate_hyperparams
+from sb3_tedqn.zoo.hyperparams import hyperparams_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+ENVS = ["CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3"]
+ENSEMBLE_KEYS = {"n_targets", "target_decay", "target_mix"}
+
+
+def cli(*args, cwd, check=True):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    result = subprocess.run([sys.executable, "-m", "sb3_tedqn", *args], cwd=cwd, env=env, capture_output=True, text=True)
+    if check and result.returncode != 0:
+        raise AssertionError(f"exit {result.returncode}\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
+    return result
+
+
+def test_train_then_enjoy(tmp_path):
+    cli("train", "--algo", "tedqn", "--env", "CartPole-v1", "--seed", "0", "-tb", "runs", "-n", "1500",
+        "--eval-freq", "1000", "--eval-episodes", "2", "-params", "learning_starts:200", cwd=tmp_path)  # fmt: skip
+    run = tmp_path / "logs" / "tedqn" / "CartPole-v1_1"
+    for name in ["CartPole-v1.zip", "evaluations.npz", "0.monitor.csv", "CartPole-v1/config.yml"]:
+        assert (run / name).exists(), name
+    config = dict(yaml.unsafe_load((run / "CartPole-v1" / "config.yml").read_text()))  # the zoo dumps an OrderedDict
+    assert config["n_targets"] == 3 and config["learning_starts"] == 200
+    assert list((tmp_path / "runs" / "CartPole-v1" / "TEDQN_1").glob("events.out.tfevents*"))
+    out = cli("enjoy", "--algo", "tedqn", "--env", "CartPole-v1", "-f", "logs", "-n", "200", "--no-render", cwd=tmp_path)
+    assert "Mean reward" in out.stdout or "Episode Reward" in out.stdout
+
+
+def test_dqn_key_runs_this_package_dqn_and_sb3_dqn_is_named_apart(tmp_path):
+    common = ("--env", "CartPole-v1", "--seed", "0", "-tb", "runs", "-n", "300", "-params", "learning_starts:100")
+    cli("train", "--algo", "dqn", *common, cwd=tmp_path)
+    cli("train", "--algo", "sb3_dqn", *common, cwd=tmp_path)
+    assert sorted(p.name for p in (tmp_path / "runs" / "CartPole-v1").iterdir()) == ["DQN_1", "SB3_DQN_1"]
+    from stable_baselines3 import DQN as SB3DQN
+
+    from sb3_tedqn import DQN
+
+    assert type(DQN.load(tmp_path / "logs" / "dqn" / "CartPole-v1_1" / "CartPole-v1.zip")) is DQN
+    reference = SB3DQN.load(tmp_path / "logs" / "sb3_dqn" / "CartPole-v1_1" / "CartPole-v1.zip")
+    assert isinstance(reference, SB3DQN) and not isinstance(reference, DQN)
+
+
+def test_tune_two_trials(tmp_path):
+    storage = str(tmp_path / "study.log")
+    cli("tune", "--algo", "tedqn", "--env", "CartPole-v1", "--seed", "0", "-n", "400", "--n-trials", "2",
+        "--n-jobs", "1", "--sampler", "random", "--pruner", "none", "--n-evaluations", "1", "--eval-episodes", "1",
+        "--storage", storage, "--study-name", "tedqn-test", "--no-optim-plots", cwd=tmp_path)  # fmt: skip
+    study = optuna.load_study(study_name="tedqn-test", storage=optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(storage)))  # fmt: skip
+    finished = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(finished) == 2
+    for trial in finished:
+        assert {"n_targets", "target_decay", "beta_dqn", "beta_sarsa", "beta_ddqn", "beta_expected_sarsa"} <= set(trial.params)
+
+
+def test_sampler_converter_round_trip():
+    from sb3_tedqn.zoo.samplers import CONVERTERS, SAMPLERS
+
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+    sampled = SAMPLERS["tedqn"](trial, 2, 1, {"using_her_replay_buffer": False})
+    assert abs(sum(sampled["target_mix"].values()) - 1) < 1e-9 and 1 <= sampled["n_targets"] <= 10
+    assert CONVERTERS["tedqn"](trial.params) == sampled
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--algo", "qdn"), "Unknown algorithm 'qdn'"),
+        (("--algo", "tedqn", "--env", "Pendulum-v1"), "no entry 'Pendulum-v1'"),
+        (("--algo", "tedqn", "--setting", "nope"), "no entry 'nope/CartPole-v1'"),
+    ],
+)
+def test_clear_errors_before_training(tmp_path, args, message):
+    result = cli("train", *args, cwd=tmp_path, check=False)
+    assert result.returncode == 2 and message in result.stderr
+    assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"learning_rat": 0.1}, "unknown key 'learning_rat' for TEDQN; did you mean 'learning_rate'?"),
+        ({"n_targets": 0}, "key 'n_targets': `n_targets` must be an int >= 1"),
+        ({"target_mix": {"dqn": 0.2}}, "key 'target_mix'"),
+        ({"batch_size": "big"}, "key 'batch_size': expected a number"),
+    ],
+)
+def test_validation_names_file_and_key(tmp_path, change, message):
+    entry = {**yaml.safe_load(hyperparams_file("tedqn").read_text())["CartPole-v1"], **change}
+    path = tmp_path / "bad.yml"
+    path.write_text(yaml.safe_dump({"CartPole-v1": entry}))
+    with pytest.raises(HyperparameterError, match=str(path)) as info:
+        validate_hyperparams(path, ZOO_ALGOS["tedqn"], "CartPole-v1")
+    assert message in str(info.value)
+
+
+def test_baseline_file_may_not_set_fixed_arguments(tmp_path):
+    entry = {**yaml.safe_load(hyperparams_file("ddqn").read_text())["CartPole-v1"], "n_targets": 3}
+    path = tmp_path / "ddqn.yml"
+    path.write_text(yaml.safe_dump({"CartPole-v1": entry}))
+    with pytest.raises(HyperparameterError, match="unknown key 'n_targets' for DDQN"):
+        validate_hyperparams(path, ZOO_ALGOS["ddqn"], "CartPole-v1")
+
+
+def test_every_file_has_every_env_and_shares_all_but_the_ensemble():
+    files = {algo: yaml.safe_load(hyperparams_file(algo).read_text()) for algo in ZOO_ALGOS}
+    for env in [*ENVS, "paper/CartPole-v1"]:
+        shared = {algo: {k: v for k, v in entries[env].items() if k not in ENSEMBLE_KEYS} for algo, entries in files.items()}
+        reference = shared["tedqn"]
+        for algo, values in shared.items():
+            assert values == reference, (algo, env)
+        env_id = env.split("/")[-1]
+        setting = env.split("/")[0] if "/" in env else None
+        for algo in ZOO_ALGOS:
+            validate_hyperparams(hyperparams_file(algo), ZOO_ALGOS[algo], env_id, setting)
+
+
+def test_hyperparams_travel_in_the_wheel(tmp_path):
+    command = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(ROOT)]
+    subprocess.run(command, check=True, capture_output=True)
+    (wheel,) = tmp_path.glob("sb3_tedqn-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    for algo in ZOO_ALGOS:
+        assert f"sb3_tedqn/hyperparams/{algo}.yml" in names
+    assert sorted(p.stem for p in hyperparams_dir().glob("*.yml")) == sorted(ZOO_ALGOS)
