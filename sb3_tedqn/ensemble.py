@@ -59,6 +59,7 @@ class TargetEnsemble(nn.Module):
         self.newest = 0
         self.n_present = 1
         self._mlp = _mlp_layers(template)
+        self._mlp_plan: list[tuple[str, str | None] | nn.Module] | None = None
         self._use_vmap = True
         self._weights_cache: dict[tuple[float, int, int, str], th.Tensor] = {}
 
@@ -125,18 +126,29 @@ class TargetEnsemble(nn.Module):
     def _forward_mlp(self, obs: Any) -> th.Tensor:
         template = self.template
         features = template.extract_features(obs, template.features_extractor)  # [batch, features]
-        hidden = features.unsqueeze(0).expand(self.n_members, *features.shape)  # [K, batch, features]
-        assert self._mlp is not None
-        for index, layer in enumerate(self._mlp):
-            if isinstance(layer, nn.Linear):
-                weight = getattr(self, self._key(f"q_net.{index}.weight"))  # [K, out, in]
-                if layer.bias is not None:
-                    bias = getattr(self, self._key(f"q_net.{index}.bias")).unsqueeze(1)  # [K, 1, out]
-                    hidden = th.baddbmm(bias, hidden, weight.transpose(1, 2))
-                else:
-                    hidden = th.bmm(hidden, weight.transpose(1, 2))
+        if self._mlp_plan is None:  # buffer names per layer, resolved once
+            assert self._mlp is not None
+            self._mlp_plan = [
+                (self._key(f"q_net.{i}.weight"), self._key(f"q_net.{i}.bias") if layer.bias is not None else None)
+                if isinstance(layer, nn.Linear)
+                else layer
+                for i, layer in enumerate(self._mlp)
+            ]
+        buffers = self._buffers
+        hidden = features
+        for step in self._mlp_plan:
+            if isinstance(step, nn.Module):
+                hidden = step(hidden)
+                continue
+            weight = buffers[step[0]].transpose(1, 2)  # [K, in, out]
+            if hidden.dim() == 2:  # first layer: the features are shared by every member
+                hidden = th.matmul(hidden, weight)  # [K, batch, out]
+                if step[1] is not None:
+                    hidden = hidden + buffers[step[1]].unsqueeze(1)
+            elif step[1] is not None:
+                hidden = th.baddbmm(buffers[step[1]].unsqueeze(1), hidden, weight)  # type: ignore[arg-type]
             else:
-                hidden = layer(hidden)
+                hidden = th.bmm(hidden, weight)
         return hidden
 
     def get_extra_state(self) -> dict[str, int]:

@@ -44,7 +44,8 @@ def temporal_ensemble(member_q_values: th.Tensor, weights: th.Tensor) -> th.Tens
     :param weights: [K], one weight per member (zero for an empty ring slot)
     :return: [batch, n_actions]
     """
-    return th.einsum("k,kba->ba", weights.to(member_q_values.dtype), member_q_values)
+    n_members, batch, n_actions = member_q_values.shape
+    return th.matmul(weights.to(member_q_values.dtype), member_q_values.reshape(n_members, -1)).reshape(batch, n_actions)
 
 
 def greedy_value(q_values: th.Tensor) -> th.Tensor:
@@ -58,6 +59,10 @@ def expected_sarsa_value(ensemble_q: th.Tensor, online_next_q: th.Tensor, explor
     as in SB3's ``predict``): ε · mean_a Q_T(s', a) + (1 - ε) · Q_T(s', argmax_a Q(s', a; θ)). Shape [batch, 1].
     """
     greedy = th.gather(ensemble_q, dim=1, index=online_next_q.argmax(dim=1, keepdim=True))
+    return _expected_from_greedy(ensemble_q, greedy, exploration_rate)
+
+
+def _expected_from_greedy(ensemble_q: th.Tensor, greedy: th.Tensor, exploration_rate: float) -> th.Tensor:
     return exploration_rate * ensemble_q.mean(dim=1, keepdim=True) + (1.0 - exploration_rate) * greedy
 
 
@@ -84,26 +89,30 @@ def bootstrap_values(
     :param exploration_rate: ε of the current behaviour policy (sarsa fallback, expected_sarsa)
     :return: name -> [batch, 1]
     """
+    unknown = [name for name in target_mix if name not in ESTIMATORS]
+    if unknown:
+        raise ValueError(f"Unknown estimator {unknown[0]!r}; expected one of {ESTIMATORS}")
     values: dict[str, th.Tensor] = {}
-    for name in target_mix:
-        if name == "dqn":
-            values[name] = greedy_value(ensemble_q)
-        elif name == "ddqn":
-            assert online_next_q is not None, "ddqn needs the online Q-values at s'"
-            values[name] = th.gather(ensemble_q, dim=1, index=online_next_q.argmax(dim=1, keepdim=True))
-        elif name == "expected_sarsa":
-            assert online_next_q is not None, "expected_sarsa needs the online Q-values at s'"
-            values[name] = expected_sarsa_value(ensemble_q, online_next_q, exploration_rate)
-        elif name == "sarsa":
-            assert online_next_q is not None and next_actions is not None and next_action_valid is not None, (
-                "sarsa needs the online Q-values at s', the next actions and their validity mask"
-            )
+    if "dqn" in target_mix:
+        values["dqn"] = greedy_value(ensemble_q)
+    if not NEEDS_ONLINE_NEXT.isdisjoint(target_mix):
+        assert online_next_q is not None, "ddqn, expected_sarsa and sarsa need the online Q-values at s'"
+        # Q_T at the online network's greedy action, shared by ddqn, expected Sarsa and the Sarsa fallback
+        greedy = th.gather(ensemble_q, dim=1, index=online_next_q.argmax(dim=1, keepdim=True))
+        if "ddqn" in target_mix:
+            values["ddqn"] = greedy
+        expected = _expected_from_greedy(ensemble_q, greedy, exploration_rate) if "expected_sarsa" in target_mix else None
+        if expected is not None:
+            values["expected_sarsa"] = expected
+        if "sarsa" in target_mix:
+            assert next_actions is not None and next_action_valid is not None, "sarsa needs the next actions and their mask"
             taken = th.gather(ensemble_q, dim=1, index=next_actions.long())
-            fallback = expected_sarsa_value(ensemble_q, online_next_q, exploration_rate)
-            values[name] = th.where(next_action_valid, taken, fallback)
-        else:
-            raise ValueError(f"Unknown estimator {name!r}; expected one of {ESTIMATORS}")
-    return values
+            if bool(next_action_valid.all()):
+                values["sarsa"] = taken
+            else:
+                fallback = expected if expected is not None else _expected_from_greedy(ensemble_q, greedy, exploration_rate)
+                values["sarsa"] = th.where(next_action_valid, taken, fallback)
+    return {name: values[name] for name in target_mix}
 
 
 def td_target(rewards: th.Tensor, dones: th.Tensor, discounts: th.Tensor | float, values: th.Tensor) -> th.Tensor:
@@ -115,12 +124,9 @@ def blend(values: Mapping[str, th.Tensor], target_mix: Mapping[str, float]) -> t
     """Σ_k β_k v_k. A lone estimator of weight 1 is returned as it is (so K = 1 DQN stays bit-identical)."""
     if len(target_mix) == 1 and next(iter(target_mix.values())) == 1.0:
         return values[next(iter(target_mix))]
-    total: th.Tensor | None = None
-    for name, beta in target_mix.items():
-        term = beta * values[name]
-        total = term if total is None else total + term
-    assert total is not None, "target_mix must not be empty"
-    return total
+    stacked = th.cat([values[name] for name in target_mix], dim=1)  # [batch, n_estimators]
+    betas = th.tensor(list(target_mix.values()), dtype=stacked.dtype, device=stacked.device)
+    return th.matmul(stacked, betas).reshape(-1, 1)
 
 
 def blended_target(
@@ -144,9 +150,9 @@ def blended_target(
     :param member_q_values: [K, batch, n_actions], every target snapshot at s'
     :param weights: [K], the recency weights (zero for an empty ring slot)
     :param target_mix: estimator name -> β, only names with β > 0
-    :return: the blended target [batch, 1] and each estimator's own target y_k [batch, 1]
+    :return: the blended target y [batch, 1], and each estimator's bootstrap value v_k [batch, 1] (its own
+        target is ``td_target(rewards, dones, discounts, v_k)``)
     """
     ensemble_q = temporal_ensemble(member_q_values, weights) if member_q_values.shape[0] > 1 else member_q_values[0]
     values = bootstrap_values(ensemble_q, target_mix, online_next_q, next_actions, next_action_valid, exploration_rate)
-    target = td_target(rewards, dones, discounts, blend(values, target_mix))
-    return target, {name: td_target(rewards, dones, discounts, value) for name, value in values.items()}
+    return td_target(rewards, dones, discounts, blend(values, target_mix)), values

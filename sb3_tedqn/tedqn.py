@@ -19,7 +19,7 @@ from torch.nn import functional as F
 
 from sb3_tedqn.buffers import DictNextActionReplayBuffer, NextActionReplayBuffer, _NextActionMixin
 from sb3_tedqn.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, TEDQNPolicy
-from sb3_tedqn.targets import ESTIMATORS, NEEDS_NEXT_ACTION, NEEDS_ONLINE_NEXT, blended_target
+from sb3_tedqn.targets import ESTIMATORS, NEEDS_NEXT_ACTION, NEEDS_ONLINE_NEXT, blended_target, td_target, temporal_ensemble
 
 SelfTEDQN = TypeVar("SelfTEDQN", bound="TEDQN")
 
@@ -27,7 +27,7 @@ SelfTEDQN = TypeVar("SelfTEDQN", bound="TEDQN")
 DEFAULT_TARGET_MIX: dict[str, float] = {"dqn": 1 / 3, "sarsa": 1 / 3, "ddqn": 1 / 3}
 
 # Modules that behave differently in train and eval mode: with one of them in the online network, its pass
-# at s' cannot be fused with the pass at s (see ``TEDQN._online_q_values``).
+# at s' switches to eval mode (see ``TEDQN._online_next_q_values``).
 _MODE_DEPENDENT = (
     nn.modules.batchnorm._BatchNorm,
     nn.modules.dropout._DropoutNd,
@@ -215,7 +215,8 @@ class TEDQN(SB3DQN):
         finally:
             self.policy_kwargs = user_policy_kwargs
         self.target_decay_schedule = FloatSchedule(self.target_decay)
-        self._fuse_online = not any(isinstance(module, _MODE_DEPENDENT) for module in self.q_net.modules())
+        self._mode_dependent = any(isinstance(module, _MODE_DEPENDENT) for module in self.q_net.modules())
+        self._last_step: tuple[Any, ...] | None = None
 
     def _on_step(self) -> None:
         super()._on_step()
@@ -247,52 +248,39 @@ class TEDQN(SB3DQN):
             return self.q_net_target(next_observations).unsqueeze(0)
         return self.policy.target_ensemble(next_observations)
 
-    def _online_q_values(
-        self, observations: Any, next_observations: Any, need_next: bool
-    ) -> tuple[th.Tensor, th.Tensor | None]:
+    def _online_next_q_values(self, next_observations: Any) -> th.Tensor:
         """
-        Online Q at s (with gradient) and, if needed, at s' (without). Where the network has no module whose
-        behaviour depends on train/eval mode, both run in one fused pass; otherwise the pass at s' runs in eval
-        mode, as the behaviour policy does (no BatchNorm statistics updated, no dropout drawn).
+        The online network at s', without gradient. It stands for the behaviour policy, which SB3 runs in eval mode:
+        where the network has a mode-dependent module (BatchNorm, dropout, ...) this pass runs in eval mode, so it
+        updates no BatchNorm statistic and draws no dropout mask. (A pass fused with the one at s was measured
+        slower on CPU: its backward runs over both halves; see docs/performance.md.)
         """
-        if not need_next:
-            return self.q_net(observations), None
-        if self._fuse_online:
-            if isinstance(observations, dict):
-                joint: Any = {key: th.cat([observations[key], next_observations[key]]) for key in observations}
-            else:
-                joint = th.cat([observations, next_observations])
-            both = self.q_net(joint)
-            batch = both.shape[0] // 2
-            return both[:batch], both[batch:].detach()
-        self.q_net.set_training_mode(False)
+        if self._mode_dependent:
+            self.q_net.set_training_mode(False)
         with th.no_grad():
             online_next = self.q_net(next_observations)
-        self.q_net.set_training_mode(True)
-        return self.q_net(observations), online_next
+        if self._mode_dependent:
+            self.q_net.set_training_mode(True)
+        return online_next
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         # Switch to train mode (this affects batch norm / dropout)
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        ensemble = self.policy.target_ensemble
-        weights = ensemble.weights(self.target_decay_schedule(self._current_progress_remaining))
-        need_online_next = any(name in NEEDS_ONLINE_NEXT for name in self.target_mix)
+        weights = self.policy.target_ensemble.weights(self.target_decay_schedule(self._current_progress_remaining))
+        need_online_next = not NEEDS_ONLINE_NEXT.isdisjoint(self.target_mix)
         need_next_actions = self.needs_next_actions
 
         losses = []
-        for step in range(gradient_steps):
+        for _ in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             # For n-step replay, the discount factor is gamma**n_steps (when no early termination)
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
 
             with th.no_grad():
                 member_q = self._target_q_values(replay_data.next_observations)  # [K, batch, n_actions]
-            current_q_all, online_next_q = self._online_q_values(
-                replay_data.observations, replay_data.next_observations, need_online_next
-            )
-            with th.no_grad():
-                target_q, per_estimator = blended_target(
+                online_next_q = self._online_next_q_values(replay_data.next_observations) if need_online_next else None
+                target_q, values = blended_target(
                     replay_data.rewards,
                     replay_data.dones,
                     discounts,
@@ -306,7 +294,7 @@ class TEDQN(SB3DQN):
                 )
 
             # Q-values of the actions taken, and the Huber loss as in DQN
-            current_q = th.gather(current_q_all, dim=1, index=replay_data.actions.long())
+            current_q = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
             loss = F.smooth_l1_loss(current_q, target_q)
             losses.append(loss.item())
 
@@ -315,35 +303,35 @@ class TEDQN(SB3DQN):
             th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
             self.policy.optimizer.step()
 
-            if step == gradient_steps - 1:
-                self._record_diagnostics(current_q, target_q, per_estimator, member_q, weights)
-
+        # The diagnostics of the last gradient step, computed only when the logs are written (see dump_logs)
+        self._last_step = (replay_data, discounts, current_q.detach(), target_q, values, member_q, weights)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", np.mean(losses))
 
+    def dump_logs(self) -> None:
+        self._record_diagnostics()
+        super().dump_logs()
+
     @th.no_grad()
-    def _record_diagnostics(
-        self,
-        current_q: th.Tensor,
-        target_q: th.Tensor,
-        per_estimator: dict[str, th.Tensor],
-        member_q: th.Tensor,
-        weights: th.Tensor,
-    ) -> None:
-        """Logged from the last gradient step of each ``train()`` call (see README, "Logged metrics")."""
+    def _record_diagnostics(self) -> None:
+        """Metrics of the last gradient step before the logs are written (README, "Logged metrics")."""
+        if self._last_step is None:
+            return
+        replay_data, discounts, current_q, target_q, values, member_q, weights = self._last_step
+        self._last_step = None
         present = self.policy.target_ensemble.ages() if self.n_targets > 1 else [0]
         members = member_q[present]  # [n_present, batch, n_actions], newest first
-        ensemble_q = th.einsum("k,kba->ba", weights[present], members) if len(present) > 1 else members[0]
-        bootstrap_action = ensemble_q.argmax(dim=1)  # the greedy action of Q_T at s'
+        bootstrap_action = temporal_ensemble(members, weights[present]).argmax(dim=1)  # the greedy action of Q_T at s'
         at_action = members[:, th.arange(members.shape[1]), bootstrap_action]  # [n_present, batch]
+        names = list(values)
+        estimator_targets = [td_target(replay_data.rewards, replay_data.dones, discounts, values[n]).mean() for n in names]
         spread = at_action.std(dim=0, unbiased=False).mean()
-        names = list(per_estimator)
-        values = th.stack([current_q.mean(), target_q.mean(), spread, *[per_estimator[n].mean() for n in names]]).tolist()
-        self.logger.record("train/q_online", values[0])
-        self.logger.record("train/target", values[1])
-        self.logger.record("train/member_spread", values[2])
-        for name, value in zip(names, values[3:], strict=True):
+        means = th.stack([current_q.mean(), target_q.mean(), spread, *estimator_targets]).tolist()
+        self.logger.record("train/q_online", means[0])
+        self.logger.record("train/target", means[1])
+        self.logger.record("train/member_spread", means[2])
+        for name, value in zip(names, means[3:], strict=True):
             self.logger.record(f"train/target_{name}", value)
         self.logger.record("train/n_targets_held", len(present))
 
@@ -366,7 +354,7 @@ class TEDQN(SB3DQN):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "target_decay_schedule", "_fuse_online"]
+        return [*super()._excluded_save_params(), "target_decay_schedule", "_mode_dependent", "_last_step"]
 
     # Checkpoints that resume exactly (see sb3_tedqn.checkpoint)
     def save_checkpoint(self, path: str) -> None:

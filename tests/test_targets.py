@@ -5,7 +5,7 @@ import itertools
 import pytest
 import torch as th
 
-from sb3_tedqn.targets import ESTIMATORS, blended_target, recency_weights
+from sb3_tedqn.targets import ESTIMATORS, blended_target, recency_weights, td_target
 
 MIXES = [
     *[{name: 1.0} for name in ESTIMATORS],
@@ -20,7 +20,7 @@ def reference_target(rewards, dones, gamma, member_q, decay, n_present, order, m
     n_actions = member_q.shape[2]
     raw = [decay**i for i in range(n_present)]
     weights = [value / sum(raw) for value in raw]
-    targets = []
+    targets, per_estimator = [], {name: [] for name in mix}
     for b in range(rewards.shape[0]):
         q_t = [sum(weights[i] * float(member_q[order[i], b, a]) for i in range(n_present)) for a in range(n_actions)]
         online = [float(online_q[b, a]) for a in range(n_actions)]
@@ -34,9 +34,12 @@ def reference_target(rewards, dones, gamma, member_q, decay, n_present, order, m
         }
         y = 0.0
         for name, beta in mix.items():
-            y += beta * (float(rewards[b, 0]) + gamma * (1 - float(dones[b, 0])) * value[name])
+            y_k = float(rewards[b, 0]) + gamma * (1 - float(dones[b, 0])) * value[name]
+            per_estimator[name].append(y_k)
+            y += beta * y_k
         targets.append(y)
-    return th.tensor(targets, dtype=th.float64).reshape(-1, 1)
+    as_column = lambda values: th.tensor(values, dtype=th.float64).reshape(-1, 1)  # noqa: E731
+    return as_column(targets), {name: as_column(values) for name, values in per_estimator.items()}
 
 
 @pytest.mark.parametrize("n_members", [1, 3, 6])
@@ -51,18 +54,21 @@ def test_blended_target_matches_loop(n_members, mix, decay):
     dones = (th.rand(batch, 1, generator=generator) < 0.3).float()
     next_actions = th.randint(0, n_actions, (batch, 1), generator=generator)
     valid = th.rand(batch, 1, generator=generator) < 0.7
-    for n_present, newest in itertools.product(sorted({1, n_members}), range(n_members)):
+    all_valid = th.ones(batch, 1, dtype=th.bool)
+    for (n_present, newest), mask in itertools.product(itertools.product(sorted({1, n_members}), range(n_members)), [valid, all_valid]):
         order = [(newest - age) % n_members for age in range(n_present)]
         weights = th.zeros(n_members)
         weights[order] = recency_weights(decay, n_present).float()
-        target, per_estimator = blended_target(
-            rewards, dones, gamma, member_q, weights, mix, online_q, next_actions, valid, exploration_rate=eps
+        target, values = blended_target(
+            rewards, dones, gamma, member_q, weights, mix, online_q, next_actions, mask, exploration_rate=eps
         )
-        expected = reference_target(
-            rewards, dones, gamma, member_q, decay, n_present, order, mix, online_q, next_actions, valid, eps
+        expected, expected_each = reference_target(
+            rewards, dones, gamma, member_q, decay, n_present, order, mix, online_q, next_actions, mask, eps
         )
         th.testing.assert_close(target.double(), expected, rtol=1e-5, atol=1e-5)
-        assert set(per_estimator) == set(mix)
+        assert list(values) == list(mix)
+        for name, value in values.items():
+            th.testing.assert_close(td_target(rewards, dones, gamma, value).double(), expected_each[name], rtol=1e-5, atol=1e-5)
 
 
 def test_terminal_transitions_take_the_reward():
