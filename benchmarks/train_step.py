@@ -143,14 +143,16 @@ def main() -> None:
         base = times["sb3_dqn"]
         key = "x".join(map(str, net_arch))
         result["train_step"][key] = {n: {"us_per_step": t * 1e6, "ratio_to_sb3_dqn": t / base} for n, t in times.items()}
-        result["memory"][key] = {n: {"snapshot_bytes": snapshot_bytes(m), "ratio_to_sb3_dqn": snapshot_bytes(m) / snapshot_bytes(variants["sb3_dqn"])}
-                                 for n, m in variants.items()}  # fmt: skip
+        base_bytes = snapshot_bytes(variants["sb3_dqn"])
+        result["memory"][key] = {
+            n: {"snapshot_bytes": snapshot_bytes(m), "ratio_to_sb3_dqn": snapshot_bytes(m) / base_bytes}
+            for n, m in variants.items()
+        }
         print(f"\ngradient step, net_arch {net_arch} (median of {args.rounds} rounds x {args.steps} steps)")
         for name, row in result["train_step"][key].items():
             mem = result["memory"][key][name]
-            print(
-                f"  {name:16s} {row['us_per_step']:8.1f} us  x{row['ratio_to_sb3_dqn']:.3f}   snapshots {mem['snapshot_bytes'] / 1024:8.1f} KiB  x{mem['ratio_to_sb3_dqn']:.1f}"
-            )
+            step = f"{row['us_per_step']:8.1f} us  x{row['ratio_to_sb3_dqn']:.3f}"
+            print(f"  {name:16s} {step}   snapshots {mem['snapshot_bytes'] / 1024:8.1f} KiB  x{mem['ratio_to_sb3_dqn']:.1f}")
     learn = time_learn(args.learn_ks, args.learn_timesteps, args.learn_rounds)
     base = learn["sb3_dqn"]["wall_s"]
     for row in learn.values():

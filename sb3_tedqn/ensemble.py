@@ -5,7 +5,7 @@ The snapshots are buffers of a ``TargetEnsemble`` module that is a submodule of 
 ``policy.state_dict()`` carries them (and their ring order) and they follow ``.to(device)``.
 """
 
-from typing import Any
+from typing import Any, cast
 
 import torch as th
 from stable_baselines3.dqn.policies import QNetwork
@@ -134,7 +134,7 @@ class TargetEnsemble(nn.Module):
                 else layer
                 for i, layer in enumerate(self._mlp)
             ]
-        buffers = self._buffers
+        buffers = cast(dict[str, th.Tensor], self._buffers)
         hidden = features
         for step in self._mlp_plan:
             if isinstance(step, nn.Module):
@@ -146,7 +146,7 @@ class TargetEnsemble(nn.Module):
                 if step[1] is not None:
                     hidden = hidden + buffers[step[1]].unsqueeze(1)
             elif step[1] is not None:
-                hidden = th.baddbmm(buffers[step[1]].unsqueeze(1), hidden, weight)  # type: ignore[arg-type]
+                hidden = th.baddbmm(buffers[step[1]].unsqueeze(1), hidden, weight)
             else:
                 hidden = th.bmm(hidden, weight)
         return hidden
