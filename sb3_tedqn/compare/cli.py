@@ -1,0 +1,78 @@
+"""
+``sb3-tedqn compare`` and ``sb3-tedqn report``.
+
+    sb3-tedqn compare --env CartPole-v1                          # dqn ddqn dsn tedqn x 3 seeds, a few minutes
+    sb3-tedqn compare --env CartPole-v1 --algos dqn ddqn dsn tedqn --seeds 5 --out runs/cartpole --full
+    sb3-tedqn compare ... --backend ray [--address auto]         # each run a Ray task
+    sb3-tedqn report runs/cartpole                               # re-render the report, no training
+"""
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from sb3_tedqn.compare.grid import GridSpec, ray_executor, run_grid
+from sb3_tedqn.compare.report import make_report
+
+#: The default budget of `compare` without --full / --n-timesteps: a few minutes on a laptop
+QUICK_TIMESTEPS = 15_000
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sb3-tedqn", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    compare = sub.add_parser("compare", help="run an (algorithm x seed) grid and write its report")
+    compare.add_argument("--env", required=True)
+    compare.add_argument("--algos", nargs="+", default=["dqn", "ddqn", "dsn", "tedqn"])
+    compare.add_argument("--seeds", type=int, default=3, help="number of seeds (0, 1, ... N-1), the same for every algorithm")
+    compare.add_argument("--seed-list", type=int, nargs="+", default=None, help="explicit seeds (instead of --seeds)")
+    compare.add_argument("--out", default=None, help="output folder (default runs/<env>)")
+    budget = compare.add_mutually_exclusive_group()
+    budget.add_argument("-n", "--n-timesteps", type=int, default=None, help=f"steps per run (default {QUICK_TIMESTEPS})")
+    budget.add_argument("--full", action="store_true", help="the hyperparameter file's own budget (n_timesteps)")
+    compare.add_argument("--workers", type=int, default=2, help="parallel runs")
+    compare.add_argument("--conf-dir", default=None, help="a folder of <algo>.yml hyperparameter files")
+    compare.add_argument("--setting", default=None, help="use the entries <setting>/<env> (e.g. paper)")
+    compare.add_argument("--eval-freq", type=int, default=None, help="evaluate every N steps (default: budget / 20)")
+    compare.add_argument("--eval-episodes", type=int, default=10)
+    compare.add_argument("-params", "--hyperparams", nargs="+", default=(), help="zoo overrides for every run, key:value")
+    compare.add_argument("--backend", choices=["local", "ray"], default="local")
+    compare.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    compare.add_argument("--progress-interval", type=float, default=30.0, help="seconds between progress summaries")
+    compare.add_argument("--bootstrap-reps", type=int, default=2000)
+    report = sub.add_parser("report", help="re-render the report of a grid from its finished runs")
+    report.add_argument("out")
+    report.add_argument("--bootstrap-reps", type=int, default=2000)
+    return parser
+
+
+def main(argv: Sequence[str]) -> None:
+    args = _parser().parse_args(list(argv))
+    if args.command == "report":
+        make_report(args.out, reps=args.bootstrap_reps)
+        return
+    n_timesteps = None if args.full else (args.n_timesteps or QUICK_TIMESTEPS)
+    if n_timesteps == QUICK_TIMESTEPS and args.n_timesteps is None:
+        print(f"Quick budget: {QUICK_TIMESTEPS} steps per run. For the hyperparameter file's full budget add --full.")
+    eval_freq = args.eval_freq or max(500, (n_timesteps or 100_000) // 20)
+    seeds = tuple(args.seed_list) if args.seed_list else tuple(range(args.seeds))
+    grid = GridSpec(
+        env=args.env, algos=tuple(args.algos), seeds=seeds, n_timesteps=n_timesteps, setting=args.setting,
+        conf_dir=args.conf_dir, eval_freq=eval_freq, eval_episodes=args.eval_episodes, q_eval_freq=eval_freq,
+        params=tuple(args.hyperparams),
+    )  # fmt: skip
+    out = args.out or f"runs/{args.env}"
+    executor = ray_executor(args.address) if args.backend == "ray" else None
+    try:
+        statuses = run_grid(grid, out, workers=args.workers, executor=executor, interval=args.progress_interval)
+    except (RuntimeError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    failed = [s for s in statuses if s.get("state") != "done"]
+    for status in failed:
+        print(f"run {status.get('algo')} seed {status.get('seed')} {status.get('state')}: {status.get('log', '')}")
+    if len(failed) < len(statuses):
+        make_report(out, reps=args.bootstrap_reps)
+    print(f"tensorboard --logdir {out}/tb")
+    if failed:
+        sys.exit(1)

@@ -1,0 +1,262 @@
+"""
+A grid of (algorithm, seed) runs through the zoo path, in parallel worker processes, resumable.
+
+Layout of ``--out``::
+
+    grid.json                     the grid's specification (a rerun must match it)
+    .lock                         held while a grid runs: a second grid on the same --out is refused
+    tb/<algo>_seed<k>/<env>/...   tensorboard runs: `tensorboard --logdir <out>/tb` shows them side by side
+    runs/<algo>/seed<k>/
+        hyperparams.yml           the exact entry this run used (with the Q-diagnostic callback added)
+        train.log                 stdout and stderr of the run
+        logs/                     the zoo's log folder (model, evaluations.npz, monitor.csv, config)
+        q_diagnostic.npz          the held-out Q / overestimation series
+        status.json               written last: {"state": "done" | "failed", ...}
+
+A run counts as finished only once its ``status.json`` says ``done``; anything else is rerun from scratch.
+"""
+
+import dataclasses
+import fcntl
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_tedqn.zoo import ZOO_ALGOS, hyperparams_file, validate_hyperparams
+from sb3_tedqn.zoo.hyperparams import load_entry
+
+
+@dataclasses.dataclass(frozen=True)
+class GridSpec:
+    env: str
+    algos: tuple[str, ...]
+    seeds: tuple[int, ...]
+    n_timesteps: int | None = None  # None: the hyperparameter file's budget
+    setting: str | None = None
+    conf_dir: str | None = None  # a folder of <algo>.yml files (default: the packaged ones)
+    eval_freq: int = 2_000
+    eval_episodes: int = 10
+    q_eval_freq: int = 2_000
+    params: tuple[str, ...] = ()  # extra zoo `-params key:value` overrides, applied to every run
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    grid: GridSpec
+    algo: str
+    seed: int
+    folder: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.algo}_seed{self.seed}"
+
+
+def hyperparams_path(grid: GridSpec, algo: str) -> Path:
+    return Path(grid.conf_dir) / f"{algo}.yml" if grid.conf_dir else hyperparams_file(algo)
+
+
+def run_entry(grid: GridSpec, algo: str, folder: str) -> dict[str, Any]:
+    """The hyperparameter entry of one run: the file's entry, its budget, and the Q diagnostic callback."""
+    entry = load_entry(hyperparams_path(grid, algo), grid.env, grid.setting)
+    if grid.n_timesteps is not None:
+        entry["n_timesteps"] = int(grid.n_timesteps)
+    callbacks = entry.get("callback", [])
+    callbacks = [callbacks] if isinstance(callbacks, (str, dict)) else list(callbacks)
+    callbacks.append({"sb3_tedqn.callbacks.QDiagnosticCallback": {"eval_freq": grid.q_eval_freq, "log_path": folder}})
+    entry["callback"] = callbacks
+    return entry
+
+
+def execute_run(run: RunSpec) -> dict[str, Any]:
+    """Run one (algo, seed) through `sb3-tedqn train` in a subprocess; write its status last. Never raises."""
+    folder = Path(run.folder)
+    if folder.exists():
+        shutil.rmtree(folder)  # a run that did not finish is redone from scratch
+    folder.mkdir(parents=True)
+    out = folder.parent.parent.parent
+    conf = folder / "hyperparams.yml"
+    conf.write_text(yaml.safe_dump({run.grid.env: run_entry(run.grid, run.algo, str(folder))}))
+    command = [
+        sys.executable, "-m", "sb3_tedqn", "train", "--algo", run.algo, "--env", run.grid.env, "--seed", str(run.seed),
+        "-conf", str(conf), "-f", str(folder / "logs"), "-tb", str(out / "tb" / run.name),
+        "--eval-freq", str(run.grid.eval_freq), "--eval-episodes", str(run.grid.eval_episodes), "--num-threads", "1",
+        "--n-eval-envs", "1", "--log-interval", "-1",
+    ]  # fmt: skip
+    if run.grid.params:
+        command += ["-params", *run.grid.params]
+    start = time.time()
+    with open(folder / "train.log", "w") as log:
+        code = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1")).returncode
+    status = {"state": "done" if code == 0 else "failed", "returncode": code, "seconds": time.time() - start,
+              "log": str(folder / "train.log"), "algo": run.algo, "seed": run.seed}  # fmt: skip
+    if code == 0 and not list((folder / "logs").glob(f"{run.algo}/{run.grid.env}_*/evaluations.npz")):
+        status.update(state="failed", reason="no evaluations.npz")
+    tmp = folder / "status.json.tmp"
+    tmp.write_text(json.dumps(status))
+    os.replace(tmp, folder / "status.json")
+    return status
+
+
+def run_status(folder: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((folder / "status.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def grid_runs(grid: GridSpec, out: Path) -> list[RunSpec]:
+    return [RunSpec(grid, algo, seed, str(out / "runs" / algo / f"seed{seed}")) for algo in grid.algos for seed in grid.seeds]
+
+
+@contextmanager
+def grid_lock(out: Path) -> Iterator[None]:
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".lock", "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as error:
+            raise RuntimeError(f"Another grid is running on {out} (it holds {out / '.lock'}); refusing to start a second.") from error
+        yield
+
+
+def check_grid(grid: GridSpec, out: Path) -> None:
+    """Validate every hyperparameter entry, and that a rerun on ``out`` is the same grid."""
+    unknown = [a for a in grid.algos if a not in ZOO_ALGOS]
+    if unknown:
+        raise ValueError(f"Unknown algorithm(s) {unknown}; known: {', '.join(ZOO_ALGOS)}")
+    for algo in grid.algos:
+        validate_hyperparams(hyperparams_path(grid, algo), ZOO_ALGOS[algo], grid.env, grid.setting)
+    spec_file = out / "grid.json"
+    if spec_file.exists():
+        saved = json.loads(spec_file.read_text())
+        same = {k: v for k, v in saved.items() if k not in ("algos", "seeds")}
+        mine = {k: v for k, v in grid.to_json().items() if k not in ("algos", "seeds")}
+        if json.loads(json.dumps(mine)) != same:
+            raise ValueError(f"{spec_file} describes another grid ({same}); use another --out or the same flags")
+        merged = {**saved, "algos": sorted(set(saved["algos"]) | set(grid.algos)), "seeds": sorted(set(saved["seeds"]) | set(grid.seeds))}
+    else:
+        merged = grid.to_json()
+    spec_file.write_text(json.dumps(merged, indent=2))
+
+
+class Progress:
+    """One line per change and a summary every ``interval`` seconds: done / running / failed, elapsed, ETA."""
+
+    def __init__(self, total: int, workers: int, already_done: int, interval: float = 30.0, stream: Any = None) -> None:
+        self.total, self.workers, self.interval = total, workers, interval
+        self.done, self.failed, self.running = already_done, 0, 0
+        self.start, self.last = time.time(), 0.0
+        self.durations: list[float] = []
+        self.stream = stream or sys.stdout
+
+    def eta(self) -> str:
+        remaining = self.total - self.done - self.failed
+        if not self.durations or remaining <= 0:
+            return "unknown" if remaining > 0 else "0s"
+        seconds = sum(self.durations) / len(self.durations) * remaining / max(1, self.workers)
+        return f"{seconds:.0f}s"
+
+    def line(self, event: str = "") -> None:
+        elapsed = time.time() - self.start
+        print(f"[grid {self.done}/{self.total} done, {self.running} running, {self.failed} failed, elapsed {elapsed:.0f}s, "
+              f"ETA {self.eta()}] {event}", file=self.stream, flush=True)  # fmt: skip
+        self.last = time.time()
+
+    def tick(self) -> None:
+        if time.time() - self.last >= self.interval:
+            self.line()
+
+
+Executor = Callable[[list[RunSpec], int, Progress], list[dict[str, Any]]]
+
+
+def local_executor(runs: list[RunSpec], workers: int, progress: Progress) -> list[dict[str, Any]]:
+    results: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        pending: dict[Future, RunSpec] = {}
+        queue = list(runs)
+        while queue or pending:
+            while queue and len(pending) < workers:
+                run = queue.pop(0)
+                pending[pool.submit(execute_run, run)] = run
+                progress.running = len(pending)
+                progress.line(f"started {run.name}")
+            finished, _ = wait(list(pending), timeout=5, return_when=FIRST_COMPLETED)
+            for future in finished:
+                run = pending.pop(future)
+                try:
+                    status = future.result()
+                except Exception as error:  # a worker process that died
+                    status = {"state": "failed", "algo": run.algo, "seed": run.seed, "log": str(Path(run.folder) / "train.log"),
+                              "reason": repr(error)}  # fmt: skip
+                results.append(status)
+                _account(progress, run, status, len(pending))
+            progress.tick()
+    return results
+
+
+def _account(progress: Progress, run: RunSpec, status: dict[str, Any], running: int) -> None:
+    progress.running = running
+    if status["state"] == "done":
+        progress.done += 1
+        progress.durations.append(status.get("seconds", 0.0))
+        progress.line(f"finished {run.name} in {status.get('seconds', 0):.0f}s")
+    else:
+        progress.failed += 1
+        progress.line(f"FAILED {run.name}: see {status.get('log')}")
+
+
+def ray_executor(address: str | None) -> Executor:
+    def execute(runs: list[RunSpec], workers: int, progress: Progress) -> list[dict[str, Any]]:
+        import ray
+
+        ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)
+        remote = ray.remote(num_cpus=1)(execute_run)
+        refs = {remote.remote(run): run for run in runs}
+        progress.running = min(len(refs), workers)
+        progress.line(f"submitted {len(refs)} runs to Ray")
+        results = []
+        while refs:
+            ready, _ = ray.wait(list(refs), num_returns=1, timeout=5)
+            for ref in ready:
+                run = refs.pop(ref)
+                try:
+                    status = ray.get(ref)
+                except Exception as error:
+                    status = {"state": "failed", "algo": run.algo, "seed": run.seed, "log": str(Path(run.folder) / "train.log"),
+                              "reason": repr(error)}  # fmt: skip
+                results.append(status)
+                _account(progress, run, status, min(len(refs), workers))
+            progress.tick()
+        return results
+
+    return execute
+
+
+def run_grid(grid: GridSpec, out: str | Path, workers: int = 2, executor: Executor | None = None, interval: float = 30.0) -> list[dict[str, Any]]:
+    """Run what is missing of the grid on ``out``; return the status of every run of the grid."""
+    out = Path(out)
+    with grid_lock(out):
+        check_grid(grid, out)
+        runs = grid_runs(grid, out)
+        todo = [run for run in runs if (run_status(Path(run.folder)) or {}).get("state") != "done"]
+        progress = Progress(len(runs), workers, already_done=len(runs) - len(todo), interval=interval)
+        progress.line(f"{len(todo)} of {len(runs)} runs to do on {out}")
+        if todo:
+            (executor or local_executor)(todo, workers, progress)
+        progress.line("grid finished")
+    return [run_status(Path(run.folder)) or {"state": "missing", "algo": run.algo, "seed": run.seed} for run in runs]

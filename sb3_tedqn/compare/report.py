@@ -1,0 +1,213 @@
+"""
+The comparison report, rendered from the files of finished runs (no training): Markdown, JSON, PNG figures.
+
+Per algorithm, over seeds: mean ± std of the final evaluation score and of the best policy's score (the paper's
+Table 1 form); the step and episode at which the evaluation score first reaches the env's reward threshold,
+with how many seeds got there; TEDQN's improvement and standard-deviation reduction over each baseline in %;
+IQM with 95% stratified-bootstrap confidence intervals and the probability of improvement (rliable).
+Figures: learning curves (mean, min–max band) and held-out predicted Q next to the actual discounted return.
+"""
+
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from sb3_tedqn.compare.grid import run_status
+
+CENTRAL = "tedqn"
+
+
+def _find(folder: Path, pattern: str) -> Path | None:
+    found = sorted(folder.glob(pattern))
+    return found[0] if found else None
+
+
+def load_run(folder: Path, algo: str, env: str) -> dict[str, Any] | None:
+    """The series of one finished run, or None if it did not finish."""
+    status = run_status(folder)
+    if not status or status.get("state") != "done":
+        return None
+    evaluations = _find(folder / "logs", f"{algo}/{env}_*/evaluations.npz")
+    if evaluations is None:
+        return None
+    data = np.load(evaluations)
+    run: dict[str, Any] = {"timesteps": data["timesteps"], "scores": data["results"].mean(axis=1)}
+    monitor = _find(folder / "logs", f"{algo}/{env}_*/*monitor.csv")
+    if monitor is not None:
+        lengths = np.loadtxt(monitor, delimiter=",", skiprows=2, usecols=1, ndmin=1)
+        run["episode_ends"] = np.cumsum(lengths)
+    q_file = folder / "q_diagnostic.npz"
+    if q_file.exists():
+        run["q"] = dict(np.load(q_file))
+    return run
+
+
+def collect(out: Path) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]:
+    grid = json.loads((out / "grid.json").read_text())
+    runs: dict[str, list[dict[str, Any]]] = {}
+    for algo in grid["algos"]:
+        for seed in grid["seeds"]:
+            run = load_run(out / "runs" / algo / f"seed{seed}", algo, grid["env"])
+            if run is not None:
+                run["seed"] = seed
+                runs.setdefault(algo, []).append(run)
+    return grid, runs
+
+
+def _mean_std(values: list[float]) -> dict[str, float]:
+    return {"mean": float(np.mean(values)), "std": float(np.std(values)), "n": len(values)}
+
+
+def summarise(env: str, runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    threshold = gym.spec(env).reward_threshold
+    table: dict[str, Any] = {}
+    for algo, seeds in runs.items():
+        finals = [float(r["scores"][-1]) for r in seeds]
+        bests = [float(r["scores"].max()) for r in seeds]
+        reach_steps, reach_episodes = [], []
+        if threshold is not None:
+            for r in seeds:
+                hits = np.nonzero(r["scores"] >= threshold)[0]
+                if len(hits):
+                    step = float(r["timesteps"][hits[0]])
+                    reach_steps.append(step)
+                    if "episode_ends" in r:
+                        reach_episodes.append(float(np.searchsorted(r["episode_ends"], step, side="right")))
+        table[algo] = {
+            "final": _mean_std(finals), "best": _mean_std(bests), "finals": finals, "bests": bests,
+            "threshold": threshold, "reached": len(reach_steps), "seeds": len(seeds),
+            "reach_step": _mean_std(reach_steps) if reach_steps else None,
+            "reach_episode": _mean_std(reach_episodes) if reach_episodes else None,
+        }  # fmt: skip
+    if CENTRAL in table:
+        central = table[CENTRAL]
+        for algo, row in table.items():
+            if algo == CENTRAL:
+                continue
+            base_mean, base_std = row["final"]["mean"], row["final"]["std"]
+            row["tedqn_improvement_pct"] = 100 * (central["final"]["mean"] - base_mean) / abs(base_mean) if base_mean else None
+            row["tedqn_std_reduction_pct"] = 100 * (1 - central["final"]["std"] / base_std) if base_std else None
+    return table
+
+
+def interval_estimates(table: dict[str, Any], reps: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """IQM of the final scores with 95% stratified bootstrap CIs, and P(TEDQN > baseline), with rliable."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    np.random.seed(seed)
+    scores = {algo: np.asarray(row["finals"], dtype=float).reshape(-1, 1) for algo, row in table.items()}
+    iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
+    point, intervals = rly.get_interval_estimates(scores, iqm, reps=reps)
+    result: dict[str, Any] = {"iqm": {a: {"point": float(point[a][0]), "ci95": [float(v) for v in intervals[a][:, 0]]} for a in scores}}
+    if CENTRAL in scores:
+        pairs = {f"{CENTRAL},{a}": (scores[CENTRAL], scores[a]) for a in scores if a != CENTRAL}
+        if pairs:
+            p_point, p_int = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
+            result["probability_of_improvement"] = {
+                k.split(",")[1]: {"point": float(p_point[k]), "ci95": [float(v) for v in np.ravel(p_int[k])]} for k in pairs
+            }
+    return result
+
+
+def _fmt(stat: dict[str, float] | None, digits: int = 1) -> str:
+    return "—" if stat is None else f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
+
+
+def render_markdown(env: str, grid: dict[str, Any], table: dict[str, Any], intervals: dict[str, Any], figures: list[str]) -> str:
+    threshold = next(iter(table.values()))["threshold"] if table else None
+    lines = [f"# {env}: {', '.join(table)}", "",
+             f"Seeds {grid['seeds']}; budget {grid.get('n_timesteps') or 'the hyperparameter file'} steps; "
+             f"evaluation every {grid['eval_freq']} steps over {grid['eval_episodes']} episodes; reward threshold {threshold}.", "",
+             "| algorithm | final score | best policy | threshold reached | first step (mean ± std) | first episode | "
+             "IQM final [95% CI] | P(TEDQN > it) [95% CI] | TEDQN vs it: mean | std |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for algo, row in table.items():
+        iqm = intervals.get("iqm", {}).get(algo)
+        poi = intervals.get("probability_of_improvement", {}).get(algo)
+        imp, red = row.get("tedqn_improvement_pct"), row.get("tedqn_std_reduction_pct")
+        lines.append(
+            f"| {algo} | {_fmt(row['final'])} | {_fmt(row['best'])} | {row['reached']}/{row['seeds']} | {_fmt(row['reach_step'], 0)} | "
+            f"{_fmt(row['reach_episode'], 0)} | "
+            + (f"{iqm['point']:.1f} [{iqm['ci95'][0]:.1f}, {iqm['ci95'][1]:.1f}]" if iqm else "—") + " | "
+            + (f"{poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}]" if poi else "—") + " | "
+            + (f"{imp:+.1f}%" if imp is not None else "—") + " | " + (f"{red:+.1f}%" if red is not None else "—") + " |"
+        )
+    lines += ["", "Final score: the last evaluation's mean return; best policy: the best evaluation. \"TEDQN vs it\": "
+              "(TEDQN − it) / |it| of the mean final score, and 1 − std(TEDQN) / std(it) of its spread over seeds.", ""]  # fmt: skip
+    lines += [f"![{Path(f).stem}]({Path(f).name})" for f in figures]
+    return "\n".join(lines) + "\n"
+
+
+def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for algo, seeds in runs.items():
+        steps = seeds[0]["timesteps"]
+        n = min(len(r["scores"]) for r in seeds)
+        scores = np.stack([r["scores"][:n] for r in seeds])
+        ax.plot(steps[:n], scores.mean(axis=0), label=f"{algo} ({len(seeds)} seeds)")
+        ax.fill_between(steps[:n], scores.min(axis=0), scores.max(axis=0), alpha=0.2)
+    ax.set(xlabel="environment steps", ylabel="evaluation return", title=f"{env}: mean, min–max over seeds")
+    ax.legend()
+    fig.tight_layout()
+    files.append(str(out / f"learning_curves_{env}.png"))
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    with_q = {a: [r for r in s if "q" in r and len(r["q"]["timesteps"])] for a, s in runs.items()}
+    with_q = {a: s for a, s in with_q.items() if s}
+    if with_q:
+        fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
+        for index, (algo, seeds) in enumerate(with_q.items()):
+            n = min(len(r["q"]["timesteps"]) for r in seeds)
+            steps = seeds[0]["q"]["timesteps"][:n]
+            mean = lambda key, seeds=seeds, n=n: np.mean([r["q"][key][:n] for r in seeds], axis=0)  # noqa: E731
+            color = f"C{index}"
+            left.plot(steps, mean("heldout_q"), color=color, label=algo)
+            right.plot(steps, mean("predicted_q"), color=color, label=f"{algo}: predicted max Q")
+            right.plot(steps, mean("discounted_return"), color=color, linestyle="--", label=f"{algo}: actual discounted return")
+        left.set(xlabel="environment steps", ylabel="mean max Q", title="held-out states (the paper's Fig. 2b)")
+        right.set(xlabel="environment steps", ylabel="value", title="greedy episodes: predicted vs actual, same states")
+        left.legend(fontsize=8)
+        right.legend(fontsize=8)
+        fig.suptitle(f"{env}: value estimates (mean over seeds)")
+        fig.tight_layout()
+        files.append(str(out / f"q_values_{env}.png"))
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+    return files
+
+
+def print_table(table: dict[str, Any]) -> None:
+    print(f"{'algorithm':>10} | {'final score':>16} | {'best policy':>16} | reached | {'TEDQN vs it':>12}")
+    for algo, row in table.items():
+        imp = row.get("tedqn_improvement_pct")
+        print(f"{algo:>10} | {_fmt(row['final']):>16} | {_fmt(row['best']):>16} | {row['reached']:>3}/{row['seeds']:<3} | "
+              + (f"{imp:+11.1f}%" if imp is not None else f"{'—':>12}"))  # fmt: skip
+
+
+def make_report(out: str | Path, reps: int = 2000) -> dict[str, Any]:
+    """Render the report of the finished runs under ``out`` into ``out/report.md``, ``report.json`` and PNGs."""
+    out = Path(out)
+    grid, runs = collect(out)
+    if not runs:
+        raise ValueError(f"No finished run under {out}")
+    env = grid["env"]
+    table = summarise(env, runs)
+    intervals = interval_estimates(table, reps=reps)
+    figures = plot(env, runs, out)
+    (out / "report.md").write_text(render_markdown(env, grid, table, intervals, figures))
+    report = {"env": env, "grid": grid, "table": table, "intervals": intervals, "figures": [Path(f).name for f in figures]}
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    print_table(table)
+    print(f"\nreport: {out / 'report.md'}")
+    return report

@@ -1,0 +1,148 @@
+"""The comparison grid (local processes and Ray), its resumability, failures, lock, and the report."""
+
+import fcntl
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from stable_baselines3.common.logger import configure
+
+from sb3_tedqn import TEDQN
+from sb3_tedqn.callbacks import QDiagnosticCallback
+from sb3_tedqn.compare import GridSpec, run_grid
+from sb3_tedqn.compare.report import make_report
+from sb3_tedqn.zoo import hyperparams_file
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(env="CartPole-v1", n_timesteps=1_000, eval_freq=500, eval_episodes=2, q_eval_freq=500,
+            params=("learning_starts:200", "target_update_interval:50"))  # fmt: skip
+
+
+def statuses_mtime(out: Path) -> dict[str, float]:
+    return {str(p.relative_to(out)): p.stat().st_mtime for p in out.glob("runs/*/*/status.json")}
+
+
+def test_grid_report_and_resume(tmp_path):
+    grid = GridSpec(algos=("dqn", "tedqn"), seeds=(0, 1), **TINY)
+    statuses = run_grid(grid, tmp_path, workers=2, interval=1)
+    assert [s["state"] for s in statuses] == ["done"] * 4
+    assert sorted(p.name for p in (tmp_path / "tb").iterdir()) == ["dqn_seed0", "dqn_seed1", "tedqn_seed0", "tedqn_seed1"]
+    assert list((tmp_path / "tb" / "tedqn_seed1" / "CartPole-v1" / "TEDQN_1").glob("events.out.tfevents*"))
+    q = (tmp_path / "runs" / "tedqn" / "seed0" / "q_diagnostic.npz")
+    assert q.exists()
+
+    report = make_report(tmp_path, reps=100)
+    table = report["table"]
+    assert table["dqn"]["seeds"] == 2 and table["tedqn"]["seeds"] == 2
+    assert "tedqn_improvement_pct" in table["dqn"] and "probability_of_improvement" in report["intervals"]
+    low, high = report["intervals"]["iqm"]["tedqn"]["ci95"]
+    assert low <= report["intervals"]["iqm"]["tedqn"]["point"] <= high
+    for name in ["report.md", "report.json", "learning_curves_CartPole-v1.png", "q_values_CartPole-v1.png"]:
+        assert (tmp_path / name).exists(), name
+
+    # rerun: nothing is redone
+    before = statuses_mtime(tmp_path)
+    run_grid(grid, tmp_path, workers=2, interval=1)
+    assert statuses_mtime(tmp_path) == before
+    # a run that crashed (no status written) is redone, and only it
+    crashed = tmp_path / "runs" / "dqn" / "seed1" / "status.json"
+    crashed.unlink()
+    run_grid(grid, tmp_path, workers=2, interval=1)
+    after = statuses_mtime(tmp_path)
+    assert {k: v for k, v in after.items() if "dqn/seed1" not in k} == {k: v for k, v in before.items() if "dqn/seed1" not in k}
+    assert crashed.exists()
+
+    # the report re-renders from the run files alone
+    for name in ["report.md", "report.json"]:
+        (tmp_path / name).unlink()
+    out = subprocess.run([sys.executable, "-m", "sb3_tedqn", "report", str(tmp_path), "--bootstrap-reps", "100"],
+                         capture_output=True, text=True, check=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))  # fmt: skip
+    assert "tedqn" in out.stdout and json.loads((tmp_path / "report.json").read_text())["table"]["dqn"]["seeds"] == 2
+
+
+def test_interrupted_grid_resumes(tmp_path):
+    command = [sys.executable, "-m", "sb3_tedqn", "compare", "--env", "CartPole-v1", "--algos", "dqn", "--seeds", "3",
+               "-n", "1500", "--eval-freq", "500", "--eval-episodes", "2", "--workers", "1", "--out", str(tmp_path),
+               "--progress-interval", "1", "-params", "learning_starts:200"]  # fmt: skip
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    while not (tmp_path / "runs" / "dqn" / "seed0" / "status.json").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGKILL)  # the grid and its running worker die
+    process.wait()
+    first = tmp_path / "runs" / "dqn" / "seed0" / "status.json"
+    assert first.exists()
+    finished_at = first.stat().st_mtime
+    result = subprocess.run(command, env=env, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert first.stat().st_mtime == finished_at  # the finished run was not redone
+    assert "2 of 3 runs to do" in result.stdout or "1 of 3 runs to do" in result.stdout
+    assert all(json.loads(p.read_text())["state"] == "done" for p in tmp_path.glob("runs/dqn/*/status.json"))
+
+
+def test_failed_run_is_reported_and_others_finish(tmp_path):
+    conf = tmp_path / "conf"
+    conf.mkdir()
+    for algo in ("dqn", "tedqn"):
+        entries = yaml.safe_load(hyperparams_file(algo).read_text())
+        if algo == "tedqn":
+            entries["CartPole-v1"]["policy_kwargs"] = "dict(net_arch='not a list')"  # valid YAML, fails at run time
+        (conf / f"{algo}.yml").write_text(yaml.safe_dump(entries))
+    command = [sys.executable, "-m", "sb3_tedqn", "compare", "--env", "CartPole-v1", "--algos", "dqn", "tedqn",
+               "--seeds", "1", "-n", "800", "--eval-freq", "400", "--eval-episodes", "1", "--conf-dir", str(conf),
+               "--out", str(tmp_path / "out"), "-params", "learning_starts:200"]  # fmt: skip
+    result = subprocess.run(command, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True)
+    assert result.returncode == 1
+    log = tmp_path / "out" / "runs" / "tedqn" / "seed0" / "train.log"
+    assert f"FAILED tedqn_seed0: see {log}" in result.stdout
+    assert json.loads((tmp_path / "out" / "runs" / "dqn" / "seed0" / "status.json").read_text())["state"] == "done"
+    assert (tmp_path / "out" / "report.md").exists()  # the report covers what finished
+
+
+def test_second_grid_on_the_same_out_is_refused(tmp_path):
+    with open(tmp_path / ".lock", "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(RuntimeError, match="Another grid is running"):
+            run_grid(GridSpec(algos=("dqn",), seeds=(0,), **TINY), tmp_path)
+
+
+def test_other_flags_on_the_same_out_are_refused(tmp_path):
+    (tmp_path / "grid.json").write_text(json.dumps({**GridSpec(algos=("dqn",), seeds=(0,), **TINY).to_json(), "n_timesteps": 5}))
+    with pytest.raises(ValueError, match="describes another grid"):
+        run_grid(GridSpec(algos=("dqn",), seeds=(0,), **TINY), tmp_path)
+
+
+def test_ray_backend(tmp_path):
+    import ray  # the tests extra installs it: no skip
+
+    from sb3_tedqn.compare.grid import ray_executor
+
+    try:
+        statuses = run_grid(GridSpec(algos=("dqn", "tedqn"), seeds=(0,), **TINY), tmp_path, workers=2, executor=ray_executor(None))
+    finally:
+        ray.shutdown()
+    assert [s["state"] for s in statuses] == ["done", "done"]
+    assert make_report(tmp_path, reps=50)["table"]["tedqn"]["seeds"] == 1
+
+
+def test_q_diagnostic_in_plain_learn(tmp_path):
+    callback = QDiagnosticCallback(eval_freq=300, n_heldout_states=64, n_eval_episodes=1, log_path=str(tmp_path))
+    model = TEDQN("MlpPolicy", "CartPole-v1", learning_starts=100, target_update_interval=50, seed=0)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(900, callback=callback)
+    assert len(callback.history["heldout_q"]) == 3
+    header = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
+    assert {"eval/heldout_q", "eval/predicted_q", "eval/discounted_return", "eval/overestimation"} <= set(header)
+    # the held-out Q is the online network's mean max-Q over the held-out states, recomputed here independently
+    import torch as th
+
+    with th.no_grad():
+        expected = model.q_net(th.as_tensor(callback.heldout_states)).max(dim=1)[0].mean().item()
+    assert abs(callback.evaluate()["heldout_q"] - expected) < 1e-5
