@@ -61,7 +61,7 @@ class QDiagnosticCallback(BaseCallback):
     def _init_callback(self) -> None:
         env_id = self.env_id or self.training_env.get_attr("spec", indices=[0])[0].id
         self._eval_env = gym.make(env_id)
-        states = []
+        states: list[Any] = []
         obs, _ = self._eval_env.reset(seed=self.heldout_seed)
         self._eval_env.action_space.seed(self.heldout_seed)
         while len(states) < self.n_heldout_states:
@@ -120,7 +120,8 @@ class QDiagnosticCallback(BaseCallback):
             self.logger.record("eval/overestimation", result["predicted_q"] - result["discounted_return"])
             if self.log_path is not None:
                 os.makedirs(self.log_path, exist_ok=True)
-                np.savez(os.path.join(self.log_path, "q_diagnostic.npz"), **{k: np.array(v) for k, v in self.history.items()})
+                arrays: dict[str, Any] = {key: np.array(values) for key, values in self.history.items()}
+                np.savez(os.path.join(self.log_path, "q_diagnostic.npz"), **arrays)
         return True
 
     def _on_training_end(self) -> None:

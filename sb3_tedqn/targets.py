@@ -16,6 +16,7 @@ with the bootstrap values v_k of each estimator:
 Because Σ β_k = 1, Σ β_k y_k = r + γ (1 - done) Σ β_k v_k, which is what is computed.
 """
 
+import functools
 from collections.abc import Mapping
 
 import torch as th
@@ -125,8 +126,12 @@ def blend(values: Mapping[str, th.Tensor], target_mix: Mapping[str, float]) -> t
     if len(target_mix) == 1 and next(iter(target_mix.values())) == 1.0:
         return values[next(iter(target_mix))]
     stacked = th.cat([values[name] for name in target_mix], dim=1)  # [batch, n_estimators]
-    betas = th.tensor(list(target_mix.values()), dtype=stacked.dtype, device=stacked.device)
-    return th.matmul(stacked, betas).reshape(-1, 1)
+    return th.matmul(stacked, _betas(tuple(target_mix.values()), stacked.dtype, stacked.device)).reshape(-1, 1)
+
+
+@functools.lru_cache(maxsize=32)
+def _betas(betas: tuple[float, ...], dtype: th.dtype, device: th.device) -> th.Tensor:
+    return th.tensor(betas, dtype=dtype, device=device)
 
 
 def blended_target(

@@ -217,6 +217,7 @@ class TEDQN(SB3DQN):
         self.target_decay_schedule = FloatSchedule(self.target_decay)
         self._mode_dependent = any(isinstance(module, _MODE_DEPENDENT) for module in self.q_net.modules())
         self._last_step: tuple[Any, ...] | None = None
+        self._one = th.ones(1, device=self.device)
 
     def _on_step(self) -> None:
         super()._on_step()
@@ -267,7 +268,12 @@ class TEDQN(SB3DQN):
         # Switch to train mode (this affects batch norm / dropout)
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        weights = self.policy.target_ensemble.weights(self.target_decay_schedule(self._current_progress_remaining))
+        # K = 1 evaluates the target network itself and needs no weights
+        weights = (
+            self.policy.target_ensemble.weights(self.target_decay_schedule(self._current_progress_remaining))
+            if self.n_targets > 1
+            else self._one
+        )
         need_online_next = not NEEDS_ONLINE_NEXT.isdisjoint(self.target_mix)
         need_next_actions = self.needs_next_actions
 
@@ -354,7 +360,7 @@ class TEDQN(SB3DQN):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "target_decay_schedule", "_mode_dependent", "_last_step"]
+        return [*super()._excluded_save_params(), "target_decay_schedule", "_mode_dependent", "_last_step", "_one"]
 
     # Checkpoints that resume exactly (see sb3_tedqn.checkpoint)
     def save_checkpoint(self, path: str) -> None:

@@ -34,7 +34,7 @@ def test_grid_report_and_resume(tmp_path):
     assert [s["state"] for s in statuses] == ["done"] * 4
     assert sorted(p.name for p in (tmp_path / "tb").iterdir()) == ["dqn_seed0", "dqn_seed1", "tedqn_seed0", "tedqn_seed1"]
     assert list((tmp_path / "tb" / "tedqn_seed1" / "CartPole-v1" / "TEDQN_1").glob("events.out.tfevents*"))
-    q = (tmp_path / "runs" / "tedqn" / "seed0" / "q_diagnostic.npz")
+    q = tmp_path / "runs" / "tedqn" / "seed0" / "q_diagnostic.npz"
     assert q.exists()
 
     report = make_report(tmp_path, reps=100)
@@ -55,7 +55,9 @@ def test_grid_report_and_resume(tmp_path):
     crashed.unlink()
     run_grid(grid, tmp_path, workers=2, interval=1)
     after = statuses_mtime(tmp_path)
-    assert {k: v for k, v in after.items() if "dqn/seed1" not in k} == {k: v for k, v in before.items() if "dqn/seed1" not in k}
+    assert {k: v for k, v in after.items() if "dqn/seed1" not in k} == {
+        k: v for k, v in before.items() if "dqn/seed1" not in k
+    }
     assert crashed.exists()
 
     # the report re-renders from the run files alone
@@ -114,7 +116,9 @@ def test_second_grid_on_the_same_out_is_refused(tmp_path):
 
 
 def test_other_flags_on_the_same_out_are_refused(tmp_path):
-    (tmp_path / "grid.json").write_text(json.dumps({**GridSpec(algos=("dqn",), seeds=(0,), **TINY).to_json(), "n_timesteps": 5}))
+    (tmp_path / "grid.json").write_text(
+        json.dumps({**GridSpec(algos=("dqn",), seeds=(0,), **TINY).to_json(), "n_timesteps": 5})
+    )
     with pytest.raises(ValueError, match="describes another grid"):
         run_grid(GridSpec(algos=("dqn",), seeds=(0,), **TINY), tmp_path)
 
@@ -125,7 +129,9 @@ def test_ray_backend(tmp_path):
     from sb3_tedqn.compare.grid import ray_executor
 
     try:
-        statuses = run_grid(GridSpec(algos=("dqn", "tedqn"), seeds=(0,), **TINY), tmp_path, workers=2, executor=ray_executor(None))
+        statuses = run_grid(
+            GridSpec(algos=("dqn", "tedqn"), seeds=(0,), **TINY), tmp_path, workers=2, executor=ray_executor(None)
+        )
     finally:
         ray.shutdown()
     assert [s["state"] for s in statuses] == ["done", "done"]

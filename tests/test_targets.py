@@ -55,7 +55,9 @@ def test_blended_target_matches_loop(n_members, mix, decay):
     next_actions = th.randint(0, n_actions, (batch, 1), generator=generator)
     valid = th.rand(batch, 1, generator=generator) < 0.7
     all_valid = th.ones(batch, 1, dtype=th.bool)
-    for (n_present, newest), mask in itertools.product(itertools.product(sorted({1, n_members}), range(n_members)), [valid, all_valid]):
+    for (n_present, newest), mask in itertools.product(
+        itertools.product(sorted({1, n_members}), range(n_members)), [valid, all_valid]
+    ):
         order = [(newest - age) % n_members for age in range(n_present)]
         weights = th.zeros(n_members)
         weights[order] = recency_weights(decay, n_present).float()
@@ -68,7 +70,9 @@ def test_blended_target_matches_loop(n_members, mix, decay):
         th.testing.assert_close(target.double(), expected, rtol=1e-5, atol=1e-5)
         assert list(values) == list(mix)
         for name, value in values.items():
-            th.testing.assert_close(td_target(rewards, dones, gamma, value).double(), expected_each[name], rtol=1e-5, atol=1e-5)
+            th.testing.assert_close(
+                td_target(rewards, dones, gamma, value).double(), expected_each[name], rtol=1e-5, atol=1e-5
+            )
 
 
 def test_terminal_transitions_take_the_reward():

@@ -19,7 +19,9 @@ QUICK_TIMESTEPS = 15_000
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sb3-tedqn", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="sb3-tedqn", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     compare = sub.add_parser("compare", help="run an (algorithm x seed) grid and write its report")
     compare.add_argument("--env", required=True)

@@ -100,7 +100,9 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
         command += ["-params", *run.grid.params]
     start = time.time()
     with open(folder / "train.log", "w") as log:
-        code = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1")).returncode
+        code = subprocess.run(
+            command, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1")
+        ).returncode
     status = {"state": "done" if code == 0 else "failed", "returncode": code, "seconds": time.time() - start,
               "log": str(folder / "train.log"), "algo": run.algo, "seed": run.seed}  # fmt: skip
     if code == 0 and not list((folder / "logs").glob(f"{run.algo}/{run.grid.env}_*/evaluations.npz")):
@@ -129,7 +131,9 @@ def grid_lock(out: Path) -> Iterator[None]:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError as error:
-            raise RuntimeError(f"Another grid is running on {out} (it holds {out / '.lock'}); refusing to start a second.") from error
+            raise RuntimeError(
+                f"Another grid is running on {out} (it holds {out / '.lock'}); refusing to start a second."
+            ) from error
         yield
 
 
@@ -147,7 +151,11 @@ def check_grid(grid: GridSpec, out: Path) -> None:
         mine = {k: v for k, v in grid.to_json().items() if k not in ("algos", "seeds")}
         if json.loads(json.dumps(mine)) != same:
             raise ValueError(f"{spec_file} describes another grid ({same}); use another --out or the same flags")
-        merged = {**saved, "algos": sorted(set(saved["algos"]) | set(grid.algos)), "seeds": sorted(set(saved["seeds"]) | set(grid.seeds))}
+        merged = {
+            **saved,
+            "algos": sorted(set(saved["algos"]) | set(grid.algos)),
+            "seeds": sorted(set(saved["seeds"]) | set(grid.seeds)),
+        }
     else:
         merged = grid.to_json()
     spec_file.write_text(json.dumps(merged, indent=2))
@@ -201,12 +209,22 @@ def local_executor(runs: list[RunSpec], workers: int, progress: Progress) -> lis
                 try:
                     status = future.result()
                 except Exception as error:  # a worker process that died
-                    status = {"state": "failed", "algo": run.algo, "seed": run.seed, "log": str(Path(run.folder) / "train.log"),
-                              "reason": repr(error)}  # fmt: skip
+                    status = _crashed(run, error)
                 results.append(status)
                 _account(progress, run, status, len(pending))
             progress.tick()
     return results
+
+
+def _crashed(run: RunSpec, error: BaseException) -> dict[str, Any]:
+    """The status of a run whose worker died before it could write one."""
+    return {
+        "state": "failed",
+        "algo": run.algo,
+        "seed": run.seed,
+        "log": str(Path(run.folder) / "train.log"),
+        "reason": repr(error),
+    }
 
 
 def _account(progress: Progress, run: RunSpec, status: dict[str, Any], running: int) -> None:
@@ -237,8 +255,7 @@ def ray_executor(address: str | None) -> Executor:
                 try:
                     status = ray.get(ref)
                 except Exception as error:
-                    status = {"state": "failed", "algo": run.algo, "seed": run.seed, "log": str(Path(run.folder) / "train.log"),
-                              "reason": repr(error)}  # fmt: skip
+                    status = _crashed(run, error)
                 results.append(status)
                 _account(progress, run, status, min(len(refs), workers))
             progress.tick()
@@ -247,7 +264,9 @@ def ray_executor(address: str | None) -> Executor:
     return execute
 
 
-def run_grid(grid: GridSpec, out: str | Path, workers: int = 2, executor: Executor | None = None, interval: float = 30.0) -> list[dict[str, Any]]:
+def run_grid(
+    grid: GridSpec, out: str | Path, workers: int = 2, executor: Executor | None = None, interval: float = 30.0
+) -> list[dict[str, Any]]:
     """Run what is missing of the grid on ``out``; return the status of every run of the grid."""
     out = Path(out)
     with grid_lock(out):

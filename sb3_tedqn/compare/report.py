@@ -102,7 +102,9 @@ def interval_estimates(table: dict[str, Any], reps: int = 2000, seed: int = 0) -
     scores = {algo: np.asarray(row["finals"], dtype=float).reshape(-1, 1) for algo, row in table.items()}
     iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
     point, intervals = rly.get_interval_estimates(scores, iqm, reps=reps)
-    result: dict[str, Any] = {"iqm": {a: {"point": float(point[a][0]), "ci95": [float(v) for v in intervals[a][:, 0]]} for a in scores}}
+    result: dict[str, Any] = {
+        "iqm": {a: {"point": float(point[a][0]), "ci95": [float(v) for v in intervals[a][:, 0]]} for a in scores}
+    }
     if CENTRAL in scores:
         pairs = {f"{CENTRAL},{a}": (scores[CENTRAL], scores[a]) for a in scores if a != CENTRAL}
         if pairs:
@@ -117,11 +119,14 @@ def _fmt(stat: dict[str, float] | None, digits: int = 1) -> str:
     return "—" if stat is None else f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
 
 
-def render_markdown(env: str, grid: dict[str, Any], table: dict[str, Any], intervals: dict[str, Any], figures: list[str]) -> str:
+def render_markdown(
+    env: str, grid: dict[str, Any], table: dict[str, Any], intervals: dict[str, Any], figures: list[str]
+) -> str:
     threshold = next(iter(table.values()))["threshold"] if table else None
     lines = [f"# {env}: {', '.join(table)}", "",
              f"Seeds {grid['seeds']}; budget {grid.get('n_timesteps') or 'the hyperparameter file'} steps; "
-             f"evaluation every {grid['eval_freq']} steps over {grid['eval_episodes']} episodes; reward threshold {threshold}.", "",
+             f"evaluation every {grid['eval_freq']} steps over {grid['eval_episodes']} episodes; "
+             f"reward threshold {threshold}.", "",
              "| algorithm | final score | best policy | threshold reached | first step (mean ± std) | first episode | "
              "IQM final [95% CI] | P(TEDQN > it) [95% CI] | TEDQN vs it: mean | std |",
              "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -130,14 +135,20 @@ def render_markdown(env: str, grid: dict[str, Any], table: dict[str, Any], inter
         poi = intervals.get("probability_of_improvement", {}).get(algo)
         imp, red = row.get("tedqn_improvement_pct"), row.get("tedqn_std_reduction_pct")
         lines.append(
-            f"| {algo} | {_fmt(row['final'])} | {_fmt(row['best'])} | {row['reached']}/{row['seeds']} | {_fmt(row['reach_step'], 0)} | "
-            f"{_fmt(row['reach_episode'], 0)} | "
-            + (f"{iqm['point']:.1f} [{iqm['ci95'][0]:.1f}, {iqm['ci95'][1]:.1f}]" if iqm else "—") + " | "
-            + (f"{poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}]" if poi else "—") + " | "
-            + (f"{imp:+.1f}%" if imp is not None else "—") + " | " + (f"{red:+.1f}%" if red is not None else "—") + " |"
+            f"| {algo} | {_fmt(row['final'])} | {_fmt(row['best'])} | {row['reached']}/{row['seeds']} | "
+            f"{_fmt(row['reach_step'], 0)} | {_fmt(row['reach_episode'], 0)} | "
+            + (f"{iqm['point']:.1f} [{iqm['ci95'][0]:.1f}, {iqm['ci95'][1]:.1f}]" if iqm else "—")
+            + " | "
+            + (f"{poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}]" if poi else "—")
+            + " | "
+            + (f"{imp:+.1f}%" if imp is not None else "—")
+            + " | "
+            + (f"{red:+.1f}%" if red is not None else "—")
+            + " |"
         )
-    lines += ["", "Final score: the last evaluation's mean return; best policy: the best evaluation. \"TEDQN vs it\": "
-              "(TEDQN − it) / |it| of the mean final score, and 1 − std(TEDQN) / std(it) of its spread over seeds.", ""]  # fmt: skip
+    lines += ["", "Final score: the last evaluation's mean return; best policy: the best evaluation. "
+              "\"TEDQN vs it\": (TEDQN − it) / |it| of the mean final score, and 1 − std(TEDQN) / std(it) "
+              "of its spread over seeds.", ""]  # fmt: skip
     lines += [f"![{Path(f).stem}]({Path(f).name})" for f in figures]
     return "\n".join(lines) + "\n"
 
@@ -174,7 +185,9 @@ def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str
             color = f"C{index}"
             left.plot(steps, mean("heldout_q"), color=color, label=algo)
             right.plot(steps, mean("predicted_q"), color=color, label=f"{algo}: predicted max Q")
-            right.plot(steps, mean("discounted_return"), color=color, linestyle="--", label=f"{algo}: actual discounted return")
+            right.plot(
+                steps, mean("discounted_return"), color=color, linestyle="--", label=f"{algo}: actual discounted return"
+            )
         left.set(xlabel="environment steps", ylabel="mean max Q", title="held-out states (the paper's Fig. 2b)")
         right.set(xlabel="environment steps", ylabel="value", title="greedy episodes: predicted vs actual, same states")
         left.legend(fontsize=8)
