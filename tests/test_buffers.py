@@ -18,9 +18,9 @@ step = st.tuples(st.lists(st.tuples(st.integers(0, N_ACTIONS - 1), st.integers(0
 
 def run_stream(buffer_cls, n_envs, rows, steps, optimize_memory_usage, dict_obs=False):
     if dict_obs:
-        obs_space = spaces.Dict({"a": spaces.Box(-1e9, 1e9, (2,), np.float32), "b": spaces.Box(-1e9, 1e9, (1,), np.float32)})
+        obs_space = spaces.Dict({"a": spaces.Box(-1e9, 1e9, (3,), np.float32), "b": spaces.Box(-1e9, 1e9, (1,), np.float32)})
     else:
-        obs_space = spaces.Box(-1e9, 1e9, (2,), np.float32)
+        obs_space = spaces.Box(-1e9, 1e9, (3,), np.float32)
     buffer = buffer_cls(
         rows * n_envs,
         obs_space,
@@ -30,8 +30,10 @@ def run_stream(buffer_cls, n_envs, rows, steps, optimize_memory_usage, dict_obs=
         optimize_memory_usage=optimize_memory_usage,
         handle_timeout_termination=not optimize_memory_usage,
     )
-    fresh = iter(range(10**6, 10**7))
-    current = np.array([[e, next(fresh)] for e in range(n_envs)], dtype=np.float32)
+    # an observation is (env, step within its chain, chain id): a fresh start gets a chain id never used before,
+    # so it never equals the previous next observation
+    fresh = iter(range(1, 10**6))
+    current = np.array([[e, 0, next(fresh)] for e in range(n_envs)], dtype=np.float32)
     history = []  # per step: (actions, dones, chain_continues_from_previous_step per env)
     broken = np.ones(n_envs, dtype=bool)
     for env_events, call_break in steps:
@@ -46,15 +48,15 @@ def run_stream(buffer_cls, n_envs, rows, steps, optimize_memory_usage, dict_obs=
         dones = events > 0
         infos = [{"TimeLimit.truncated": bool(e == 2)} for e in events]
         history.append((actions, dones & (events < 3), ~broken.copy()))
-        obs_to_store = {"a": current, "b": current[:, :1]} if dict_obs else current
-        next_to_store = {"a": next_obs, "b": next_obs[:, :1]} if dict_obs else next_obs
+        obs_to_store = {"a": current, "b": current[:, 1:2]} if dict_obs else current
+        next_to_store = {"a": next_obs, "b": next_obs[:, 1:2]} if dict_obs else next_obs
         # event 3 is stored as a plain continuing step whose successor starts elsewhere
         buffer.add(obs_to_store, next_to_store, actions, np.zeros(n_envs), dones & (events < 3), infos)
         current = next_obs.copy()
         broken[:] = False
         for e in range(n_envs):
             if events[e] > 0:  # reset episode (or discontinuity): the next stored obs does not follow
-                current[e] = [e, next(fresh)]
+                current[e] = [e, 0, next(fresh)]
                 broken[e] = True
     return buffer, history
 
@@ -74,7 +76,7 @@ def expected_next_actions(history, rows, n_envs, optimize_memory_usage):
     return expected
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=400, deadline=None)
 @given(
     n_envs=st.integers(1, 4),
     rows=st.integers(1, 7),

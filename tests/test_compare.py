@@ -89,6 +89,38 @@ def test_interrupted_grid_resumes(tmp_path):
     assert all(json.loads(p.read_text())["state"] == "done" for p in tmp_path.glob("runs/dqn/*/status.json"))
 
 
+def test_killed_run_fails_alone(tmp_path):
+    import threading
+
+    import psutil
+
+    grid = GridSpec(algos=("dqn",), seeds=(0, 1, 2), **{**TINY, "n_timesteps": 3_000})
+
+    def kill_seed1() -> None:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            for child in psutil.Process().children(recursive=True):
+                try:
+                    if "--seed" in child.cmdline() and child.cmdline()[child.cmdline().index("--seed") + 1] == "1":
+                        time.sleep(1.0)
+                        child.kill()
+                        return
+                except (psutil.NoSuchProcess, psutil.AccessDenied, ValueError):
+                    pass
+            time.sleep(0.1)
+
+    killer = threading.Thread(target=kill_seed1)
+    killer.start()
+    statuses = run_grid(grid, tmp_path, workers=2, interval=1)
+    killer.join()
+    assert [s["state"] for s in statuses] == ["done", "failed", "done"]
+    assert statuses[1]["log"].endswith("runs/dqn/seed1/train.log")
+    # the rerun redoes only the failed run
+    done_at = (tmp_path / "runs" / "dqn" / "seed0" / "status.json").stat().st_mtime
+    assert [s["state"] for s in run_grid(grid, tmp_path, workers=2, interval=1)] == ["done"] * 3
+    assert (tmp_path / "runs" / "dqn" / "seed0" / "status.json").stat().st_mtime == done_at
+
+
 def test_failed_run_is_reported_and_others_finish(tmp_path):
     conf = tmp_path / "conf"
     conf.mkdir()
@@ -106,6 +138,20 @@ def test_failed_run_is_reported_and_others_finish(tmp_path):
     assert f"FAILED tedqn_seed0: see {log}" in result.stdout
     assert json.loads((tmp_path / "out" / "runs" / "dqn" / "seed0" / "status.json").read_text())["state"] == "done"
     assert (tmp_path / "out" / "report.md").exists()  # the report covers what finished
+
+
+def test_variants_and_their_validation(tmp_path):
+    from sb3_tedqn.compare.grid import parse_label, run_entry
+
+    assert parse_label("tedqn@n_targets=6,target_decay=0.8") == ("tedqn", {"n_targets": 6, "target_decay": 0.8})
+    grid = GridSpec(algos=("tedqn@n_targets=6",), seeds=(0,), **TINY)
+    entry = run_entry(grid, "tedqn@n_targets=6", str(tmp_path))
+    assert entry["n_targets"] == 6 and entry["n_timesteps"] == 1_000
+    assert entry["callback"][-1]["sb3_tedqn.callbacks.QDiagnosticCallback"]["log_path"] == str(tmp_path)
+    with pytest.raises(ValueError, match="n_targets"):
+        run_grid(GridSpec(algos=("tedqn@n_targets=0",), seeds=(0,), **TINY), tmp_path / "bad")
+    with pytest.raises(ValueError, match="unknown key 'n_targets' for DQN"):
+        run_grid(GridSpec(algos=("dqn@n_targets=3",), seeds=(0,), **TINY), tmp_path / "bad2")
 
 
 def test_second_grid_on_the_same_out_is_refused(tmp_path):

@@ -3,6 +3,7 @@
 
     sb3-tedqn compare --env CartPole-v1                          # dqn ddqn dsn tedqn x 3 seeds, a few minutes
     sb3-tedqn compare --env CartPole-v1 --algos dqn ddqn dsn tedqn --seeds 5 --out runs/cartpole --full
+    sb3-tedqn compare --env CartPole-v1 --algos dqn tedqn tedqn@n_targets=6   # variants of an algorithm
     sb3-tedqn compare ... --backend ray [--address auto]         # each run a Ray task
     sb3-tedqn report runs/cartpole                               # re-render the report, no training
 """
@@ -25,7 +26,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     compare = sub.add_parser("compare", help="run an (algorithm x seed) grid and write its report")
     compare.add_argument("--env", required=True)
-    compare.add_argument("--algos", nargs="+", default=["dqn", "ddqn", "dsn", "tedqn"])
+    compare.add_argument("--algos", nargs="+", default=["dqn", "ddqn", "dsn", "tedqn"],
+                         help="algorithms, or variants written algo@key=value,key=value (e.g. tedqn@n_targets=6)")  # fmt: skip
     compare.add_argument("--seeds", type=int, default=3, help="number of seeds (0, 1, ... N-1), the same for every algorithm")
     compare.add_argument("--seed-list", type=int, nargs="+", default=None, help="explicit seeds (instead of --seeds)")
     compare.add_argument("--out", default=None, help="output folder (default runs/<env>)")

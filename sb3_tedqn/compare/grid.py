@@ -5,8 +5,8 @@ Layout of ``--out``::
 
     grid.json                     the grid's specification (a rerun must match it)
     .lock                         held while a grid runs: a second grid on the same --out is refused
-    tb/<algo>_seed<k>/<env>/...   tensorboard runs: `tensorboard --logdir <out>/tb` shows them side by side
-    runs/<algo>/seed<k>/
+    tb/<label>_seed<k>/<env>/...   tensorboard runs: `tensorboard --logdir <out>/tb` shows them side by side
+    runs/<label>/seed<k>/         <label>: an algorithm, or a variant of it such as tedqn@n_targets=6
         hyperparams.yml           the exact entry this run used (with the Q-diagnostic callback added)
         train.log                 stdout and stderr of the run
         logs/                     the zoo's log folder (model, evaluations.npz, monitor.csv, config)
@@ -23,9 +23,10 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,18 @@ import yaml
 
 from sb3_tedqn.zoo import ZOO_ALGOS, hyperparams_file, validate_hyperparams
 from sb3_tedqn.zoo.hyperparams import load_entry
+
+
+def parse_label(label: str) -> tuple[str, dict[str, Any]]:
+    """``tedqn@n_targets=6,target_decay=0.8`` -> ("tedqn", {"n_targets": 6, "target_decay": 0.8}); values are YAML."""
+    algo, _, spec = label.partition("@")
+    overrides: dict[str, Any] = {}
+    for item in filter(None, spec.split(",")):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"Algorithm variant {label!r}: expected key=value after '@', got {item!r}")
+        overrides[key] = yaml.safe_load(value)
+    return algo, overrides
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,22 +69,27 @@ class GridSpec:
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
     grid: GridSpec
-    algo: str
+    label: str  # the algorithm, or a variant of it: tedqn@n_targets=6
     seed: int
     folder: str
 
     @property
+    def algo(self) -> str:
+        return parse_label(self.label)[0]
+
+    @property
     def name(self) -> str:
-        return f"{self.algo}_seed{self.seed}"
+        return f"{self.label}_seed{self.seed}"
 
 
 def hyperparams_path(grid: GridSpec, algo: str) -> Path:
     return Path(grid.conf_dir) / f"{algo}.yml" if grid.conf_dir else hyperparams_file(algo)
 
 
-def run_entry(grid: GridSpec, algo: str, folder: str) -> dict[str, Any]:
-    """The hyperparameter entry of one run: the file's entry, its budget, and the Q diagnostic callback."""
-    entry = load_entry(hyperparams_path(grid, algo), grid.env, grid.setting)
+def run_entry(grid: GridSpec, label: str, folder: str) -> dict[str, Any]:
+    """The hyperparameter entry of one run: the file's entry, the variant's values, the budget, the Q callback."""
+    algo, overrides = parse_label(label)
+    entry = {**load_entry(hyperparams_path(grid, algo), grid.env, grid.setting), **overrides}
     if grid.n_timesteps is not None:
         entry["n_timesteps"] = int(grid.n_timesteps)
     callbacks = entry.get("callback", [])
@@ -89,7 +107,7 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
     folder.mkdir(parents=True)
     out = folder.parent.parent.parent
     conf = folder / "hyperparams.yml"
-    conf.write_text(yaml.safe_dump({run.grid.env: run_entry(run.grid, run.algo, str(folder))}))
+    conf.write_text(yaml.safe_dump({run.grid.env: run_entry(run.grid, run.label, str(folder))}))
     command = [
         sys.executable, "-m", "sb3_tedqn", "train", "--algo", run.algo, "--env", run.grid.env, "--seed", str(run.seed),
         "-conf", str(conf), "-f", str(folder / "logs"), "-tb", str(out / "tb" / run.name),
@@ -104,12 +122,10 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
             command, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1")
         ).returncode
     status = {"state": "done" if code == 0 else "failed", "returncode": code, "seconds": time.time() - start,
-              "log": str(folder / "train.log"), "algo": run.algo, "seed": run.seed}  # fmt: skip
+              "log": str(folder / "train.log"), "algo": run.label, "seed": run.seed}  # fmt: skip
     if code == 0 and not list((folder / "logs").glob(f"{run.algo}/{run.grid.env}_*/evaluations.npz")):
         status.update(state="failed", reason="no evaluations.npz")
-    tmp = folder / "status.json.tmp"
-    tmp.write_text(json.dumps(status))
-    os.replace(tmp, folder / "status.json")
+    _write_status(folder, status)
     return status
 
 
@@ -121,7 +137,9 @@ def run_status(folder: Path) -> dict[str, Any] | None:
 
 
 def grid_runs(grid: GridSpec, out: Path) -> list[RunSpec]:
-    return [RunSpec(grid, algo, seed, str(out / "runs" / algo / f"seed{seed}")) for algo in grid.algos for seed in grid.seeds]
+    return [
+        RunSpec(grid, label, seed, str(out / "runs" / label / f"seed{seed}")) for label in grid.algos for seed in grid.seeds
+    ]
 
 
 @contextmanager
@@ -139,11 +157,17 @@ def grid_lock(out: Path) -> Iterator[None]:
 
 def check_grid(grid: GridSpec, out: Path) -> None:
     """Validate every hyperparameter entry, and that a rerun on ``out`` is the same grid."""
-    unknown = [a for a in grid.algos if a not in ZOO_ALGOS]
+    unknown = [label for label in grid.algos if parse_label(label)[0] not in ZOO_ALGOS]
     if unknown:
         raise ValueError(f"Unknown algorithm(s) {unknown}; known: {', '.join(ZOO_ALGOS)}")
-    for algo in grid.algos:
-        validate_hyperparams(hyperparams_path(grid, algo), ZOO_ALGOS[algo], grid.env, grid.setting)
+    for label in grid.algos:
+        algo = parse_label(label)[0]
+        path = hyperparams_path(grid, algo)
+        validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting)
+        with tempfile.TemporaryDirectory() as tmp:  # the entry with the variant's values must be valid too
+            variant = Path(tmp) / f"{algo}.yml"
+            variant.write_text(yaml.safe_dump({grid.env: run_entry(grid, label, tmp)}))
+            validate_hyperparams(variant, ZOO_ALGOS[algo], grid.env)
     spec_file = out / "grid.json"
     if spec_file.exists():
         saved = json.loads(spec_file.read_text())
@@ -151,10 +175,10 @@ def check_grid(grid: GridSpec, out: Path) -> None:
         mine = {k: v for k, v in grid.to_json().items() if k not in ("algos", "seeds")}
         if json.loads(json.dumps(mine)) != same:
             raise ValueError(f"{spec_file} describes another grid ({same}); use another --out or the same flags")
-        merged = {
+        merged = {  # a rerun may add algorithms or seeds; the order of first appearance is kept
             **saved,
-            "algos": sorted(set(saved["algos"]) | set(grid.algos)),
-            "seeds": sorted(set(saved["seeds"]) | set(grid.seeds)),
+            "algos": saved["algos"] + [a for a in grid.algos if a not in saved["algos"]],
+            "seeds": saved["seeds"] + [s for s in grid.seeds if s not in saved["seeds"]],
         }
     else:
         merged = grid.to_json()
@@ -193,8 +217,9 @@ Executor = Callable[[list[RunSpec], int, Progress], list[dict[str, Any]]]
 
 
 def local_executor(runs: list[RunSpec], workers: int, progress: Progress) -> list[dict[str, Any]]:
+    """Each worker thread runs one training subprocess at a time: a run that crashes or is killed fails alone."""
     results: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ThreadPoolExecutor(max_workers=workers) as pool:
         pending: dict[Future, RunSpec] = {}
         queue = list(runs)
         while queue or pending:
@@ -208,7 +233,7 @@ def local_executor(runs: list[RunSpec], workers: int, progress: Progress) -> lis
                 run = pending.pop(future)
                 try:
                     status = future.result()
-                except Exception as error:  # a worker process that died
+                except Exception as error:  # the worker itself failed (disk full, ...)
                     status = _crashed(run, error)
                 results.append(status)
                 _account(progress, run, status, len(pending))
@@ -217,14 +242,18 @@ def local_executor(runs: list[RunSpec], workers: int, progress: Progress) -> lis
 
 
 def _crashed(run: RunSpec, error: BaseException) -> dict[str, Any]:
-    """The status of a run whose worker died before it could write one."""
-    return {
-        "state": "failed",
-        "algo": run.algo,
-        "seed": run.seed,
-        "log": str(Path(run.folder) / "train.log"),
-        "reason": repr(error),
-    }
+    """The status of a run whose worker died before it could write one; written for it (a rerun redoes it)."""
+    status = {"state": "failed", "algo": run.label, "seed": run.seed, "log": str(Path(run.folder) / "train.log")}
+    status["reason"] = repr(error)
+    _write_status(Path(run.folder), status)
+    return status
+
+
+def _write_status(folder: Path, status: dict[str, Any]) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / "status.json.tmp"
+    tmp.write_text(json.dumps(status))
+    os.replace(tmp, folder / "status.json")
 
 
 def _account(progress: Progress, run: RunSpec, status: dict[str, Any], running: int) -> None:
@@ -278,4 +307,4 @@ def run_grid(
         if todo:
             (executor or local_executor)(todo, workers, progress)
         progress.line("grid finished")
-    return [run_status(Path(run.folder)) or {"state": "missing", "algo": run.algo, "seed": run.seed} for run in runs]
+    return [run_status(Path(run.folder)) or {"state": "missing", "algo": run.label, "seed": run.seed} for run in runs]

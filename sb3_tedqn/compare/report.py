@@ -15,7 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_tedqn.compare.grid import run_status
+from sb3_tedqn.compare.grid import parse_label, run_status
 
 CENTRAL = "tedqn"
 
@@ -48,12 +48,12 @@ def load_run(folder: Path, algo: str, env: str) -> dict[str, Any] | None:
 def collect(out: Path) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]:
     grid = json.loads((out / "grid.json").read_text())
     runs: dict[str, list[dict[str, Any]]] = {}
-    for algo in grid["algos"]:
+    for label in grid["algos"]:
         for seed in grid["seeds"]:
-            run = load_run(out / "runs" / algo / f"seed{seed}", algo, grid["env"])
+            run = load_run(out / "runs" / label / f"seed{seed}", parse_label(label)[0], grid["env"])
             if run is not None:
                 run["seed"] = seed
-                runs.setdefault(algo, []).append(run)
+                runs.setdefault(label, []).append(run)
     return grid, runs
 
 
