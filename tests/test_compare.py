@@ -67,6 +67,15 @@ def test_grid_report_and_resume(tmp_path):
                          capture_output=True, text=True, check=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))  # fmt: skip
     assert "tedqn" in out.stdout and json.loads((tmp_path / "report.json").read_text())["table"]["dqn"]["seeds"] == 2
 
+    # ... and from the committable subset alone: grid.json, status.json and result.json of each run
+    subset = tmp_path / "subset"
+    for path in [tmp_path / "grid.json", *tmp_path.glob("runs/*/*/status.json"), *tmp_path.glob("runs/*/*/result.json")]:
+        target = subset / path.relative_to(tmp_path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(path.read_bytes())
+    again = make_report(subset, reps=100)
+    assert again["table"]["tedqn"]["finals"] == report["table"]["tedqn"]["finals"]
+
 
 def test_interrupted_grid_resumes(tmp_path):
     command = [sys.executable, "-m", "sb3_tedqn", "compare", "--env", "CartPole-v1", "--algos", "dqn", "--seeds", "3",

@@ -123,10 +123,34 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
         ).returncode
     status = {"state": "done" if code == 0 else "failed", "returncode": code, "seconds": time.time() - start,
               "log": str(folder / "train.log"), "algo": run.label, "seed": run.seed}  # fmt: skip
-    if code == 0 and not list((folder / "logs").glob(f"{run.algo}/{run.grid.env}_*/evaluations.npz")):
-        status.update(state="failed", reason="no evaluations.npz")
+    if code == 0:
+        try:
+            export_result(folder, run.algo, run.grid.env)
+        except (OSError, ValueError, KeyError) as error:
+            status.update(state="failed", reason=f"no results to export: {error!r}")
     _write_status(folder, status)
     return status
+
+
+def export_result(folder: Path, algo: str, env: str) -> None:
+    """Write ``result.json``: the run's evaluation, episode and Q-diagnostic series, in plain JSON (committable)."""
+    import numpy as np
+
+    logs = sorted((folder / "logs").glob(f"{algo}/{env}_*"))
+    if not logs:
+        raise ValueError(f"no zoo log folder under {folder / 'logs'}")
+    evaluations = np.load(logs[0] / "evaluations.npz")
+    result: dict[str, Any] = {
+        "timesteps": evaluations["timesteps"].tolist(),
+        "episode_returns": evaluations["results"].tolist(),
+    }
+    monitors = sorted(logs[0].glob("*monitor.csv"))
+    if monitors:
+        lengths = np.loadtxt(monitors[0], delimiter=",", skiprows=2, usecols=1, ndmin=1)
+        result["episode_ends"] = np.cumsum(lengths).astype(int).tolist()
+    if (folder / "q_diagnostic.npz").exists():
+        result["q"] = {key: value.tolist() for key, value in np.load(folder / "q_diagnostic.npz").items()}
+    (folder / "result.json").write_text(json.dumps(result))
 
 
 def run_status(folder: Path) -> dict[str, Any] | None:

@@ -15,33 +15,25 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_tedqn.compare.grid import parse_label, run_status
+from sb3_tedqn.compare.grid import run_status
 
 CENTRAL = "tedqn"
 
 
-def _find(folder: Path, pattern: str) -> Path | None:
-    found = sorted(folder.glob(pattern))
-    return found[0] if found else None
-
-
-def load_run(folder: Path, algo: str, env: str) -> dict[str, Any] | None:
-    """The series of one finished run, or None if it did not finish."""
+def load_run(folder: Path) -> dict[str, Any] | None:
+    """The series of one finished run (its ``result.json``), or None if it did not finish."""
     status = run_status(folder)
-    if not status or status.get("state") != "done":
+    if not status or status.get("state") != "done" or not (folder / "result.json").exists():
         return None
-    evaluations = _find(folder / "logs", f"{algo}/{env}_*/evaluations.npz")
-    if evaluations is None:
-        return None
-    data = np.load(evaluations)
-    run: dict[str, Any] = {"timesteps": data["timesteps"], "scores": data["results"].mean(axis=1)}
-    monitor = _find(folder / "logs", f"{algo}/{env}_*/*monitor.csv")
-    if monitor is not None:
-        lengths = np.loadtxt(monitor, delimiter=",", skiprows=2, usecols=1, ndmin=1)
-        run["episode_ends"] = np.cumsum(lengths)
-    q_file = folder / "q_diagnostic.npz"
-    if q_file.exists():
-        run["q"] = dict(np.load(q_file))
+    saved = json.loads((folder / "result.json").read_text())
+    run: dict[str, Any] = {
+        "timesteps": np.asarray(saved["timesteps"]),
+        "scores": np.asarray(saved["episode_returns"], dtype=float).mean(axis=1),
+    }
+    if "episode_ends" in saved:
+        run["episode_ends"] = np.asarray(saved["episode_ends"])
+    if "q" in saved:
+        run["q"] = {key: np.asarray(value) for key, value in saved["q"].items()}
     return run
 
 
@@ -50,7 +42,7 @@ def collect(out: Path) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]
     runs: dict[str, list[dict[str, Any]]] = {}
     for label in grid["algos"]:
         for seed in grid["seeds"]:
-            run = load_run(out / "runs" / label / f"seed{seed}", parse_label(label)[0], grid["env"])
+            run = load_run(out / "runs" / label / f"seed{seed}")
             if run is not None:
                 run["seed"] = seed
                 runs.setdefault(label, []).append(run)
