@@ -20,7 +20,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
@@ -60,10 +59,18 @@ class _NextActionMixin:
     next_action_valid: np.ndarray  # [rows, n_envs] bool
     _awaiting: np.ndarray  # [n_envs] bool: the newest row of this env continues and awaits its next action
 
-    def _init_next_actions(self) -> None:
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)  # the SB3 buffer's own arguments
         self.next_actions = np.zeros_like(self.actions)
         self.next_action_valid = np.zeros((self.buffer_size, self.n_envs), dtype=bool)
         self._awaiting = np.zeros(self.n_envs, dtype=bool)
+
+    def add(
+        self, obs: Any, next_obs: Any, action: np.ndarray, reward: np.ndarray, done: np.ndarray, infos: list[dict[str, Any]]
+    ) -> None:
+        self._link(obs, action)
+        super().add(obs, next_obs, action, reward, done, infos)  # type: ignore[misc]
+        self._after_add(action, done)
 
     def break_chain(self) -> None:
         """Forget the pending rows: the next transition added does not follow them."""
@@ -106,37 +113,9 @@ class NextActionReplayBuffer(_NextActionMixin, ReplayBuffer):
     Sampling draws exactly the same random numbers as SB3's buffer.
     """
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-    ):
-        super().__init__(
-            buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination
-        )
-        self._init_next_actions()
-
     def _continues(self, obs: np.ndarray, prev: int) -> np.ndarray:
         stored = self.observations[self.pos] if self.optimize_memory_usage else self.next_observations[prev]
         return _same_rows(stored, obs, self.n_envs)
-
-    def add(
-        self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        self._link(obs, action)
-        super().add(obs, next_obs, action, reward, done, infos)
-        self._after_add(action, done)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> NextActionReplayBufferSamples:  # type: ignore[override]
         # The same draw as ReplayBuffer._get_samples, so that the sampled batches match SB3's
@@ -162,39 +141,11 @@ class NextActionReplayBuffer(_NextActionMixin, ReplayBuffer):
 class DictNextActionReplayBuffer(_NextActionMixin, DictReplayBuffer):
     """SB3's ``DictReplayBuffer`` (Dict observations) that also returns the next actions."""
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Dict,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-    ):
-        super().__init__(
-            buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination
-        )
-        self._init_next_actions()
-
     def _continues(self, obs: dict[str, np.ndarray], prev: int) -> np.ndarray:  # type: ignore[override]
         same = np.ones(self.n_envs, dtype=bool)
         for key, stored in self.next_observations.items():
             same &= _same_rows(stored[prev], obs[key], self.n_envs)
         return same
-
-    def add(  # type: ignore[override]
-        self,
-        obs: dict[str, np.ndarray],
-        next_obs: dict[str, np.ndarray],
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        self._link(obs, action)
-        super().add(obs, next_obs, action, reward, done, infos)
-        self._after_add(action, done)
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
