@@ -81,8 +81,8 @@ def fill_buffers(variants: dict[str, Any], n: int) -> None:
 
 def snapshot_bytes(model: Any) -> int:
     target = sum(t.numel() * t.element_size() for t in model.q_net_target.state_dict().values())
-    if isinstance(model, TEDQN):
-        target += sum(t.numel() * t.element_size() for t in model.policy.target_ensemble.stacked().values())
+    if isinstance(model, TEDQN):  # the stacked copies the ensemble holds (none with K = 1)
+        target += sum(t.numel() * t.element_size() for t in model.policy.target_ensemble.buffers())
     return target
 
 

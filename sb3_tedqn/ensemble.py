@@ -38,6 +38,7 @@ def _mlp_layers(template: nn.Module) -> list[nn.Module] | None:
 class TargetEnsemble(nn.Module):
     """
     A ring of ``n_members`` snapshots of a Q-network (the policy's ``q_net_target``, used as the template).
+    With one member, the template (the DQN target network) is the only snapshot and no copy is kept.
 
     Start: every slot holds a copy of the initial network, but only one counts as present; each ``push``
     adds one member until ``n_members`` are held, then replaces the oldest. The recency weights are
@@ -54,7 +55,8 @@ class TargetEnsemble(nn.Module):
         self._names: list[str] = []
         for name, tensor in [*template.named_parameters(), *template.named_buffers()]:
             self._names.append(name)
-            self.register_buffer(self._key(name), tensor.detach().unsqueeze(0).repeat_interleave(n_members, dim=0).clone())
+            if n_members > 1:  # with one member, the template itself is the ensemble: no copy is kept
+                self.register_buffer(self._key(name), tensor.detach().unsqueeze(0).repeat_interleave(n_members, dim=0).clone())
         # Ring state: the slot of the newest member and how many members are held
         self.newest = 0
         self.n_present = 1
@@ -72,7 +74,10 @@ class TargetEnsemble(nn.Module):
         return self._template[0]
 
     def stacked(self) -> dict[str, th.Tensor]:
-        """Parameter / buffer name of the template -> [K, ...] stacked tensor."""
+        """Parameter / buffer name of the template -> [K, ...] stacked tensor (with K = 1, views of the template)."""
+        if self.n_members == 1:
+            state = dict([*self.template.named_parameters(), *self.template.named_buffers()])
+            return {name: state[name].detach().unsqueeze(0) for name in self._names}
         return {name: getattr(self, self._key(name)) for name in self._names}
 
     def member_state(self, slot: int) -> dict[str, th.Tensor]:
@@ -86,6 +91,9 @@ class TargetEnsemble(nn.Module):
     @th.no_grad()
     def push(self, source: nn.Module) -> None:
         """Copy ``source`` (same architecture as the template) into the ring as the newest member."""
+        if self.n_members == 1:
+            assert source is self.template, "with one member, the ensemble is the template network itself"
+            return
         slot = (self.newest + 1) % self.n_members
         current = dict([*source.named_parameters(), *source.named_buffers()])
         for name, tensor in self.stacked().items():
@@ -111,6 +119,8 @@ class TargetEnsemble(nn.Module):
     @th.no_grad()
     def forward(self, obs: Any) -> th.Tensor:
         """Q-values of every slot at ``obs``: [K, batch, n_actions], in one batched call."""
+        if self.n_members == 1:
+            return self.template(obs).unsqueeze(0)
         if self._mlp is not None:
             return self._forward_mlp(obs)
         if self._use_vmap:

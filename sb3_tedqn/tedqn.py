@@ -244,9 +244,7 @@ class TEDQN(SB3DQN):
         return rollout
 
     def _target_q_values(self, next_observations: Any) -> th.Tensor:
-        """Every snapshot at s': [K, batch, n_actions]. K = 1 runs the target network itself, as DQN does."""
-        if self.n_targets == 1:
-            return self.q_net_target(next_observations).unsqueeze(0)
+        """Every snapshot at s': [K, batch, n_actions]. With K = 1 this is the target network itself, as in DQN."""
         return self.policy.target_ensemble(next_observations)
 
     def _online_next_q_values(self, next_observations: Any) -> th.Tensor:
