@@ -243,10 +243,6 @@ class TEDQN(SB3DQN):
             replay_buffer.break_chain()
         return rollout
 
-    def _target_q_values(self, next_observations: Any) -> th.Tensor:
-        """Every snapshot at s': [K, batch, n_actions]. With K = 1 this is the target network itself, as in DQN."""
-        return self.policy.target_ensemble(next_observations)
-
     def _online_next_q_values(self, next_observations: Any) -> th.Tensor:
         """
         The online network at s', without gradient. It stands for the behaviour policy, which SB3 runs in eval mode:
@@ -282,7 +278,8 @@ class TEDQN(SB3DQN):
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
 
             with th.no_grad():
-                member_q = self._target_q_values(replay_data.next_observations)  # [K, batch, n_actions]
+                # every snapshot at s' (with K = 1, the target network itself, as in DQN)
+                member_q = self.policy.target_ensemble(replay_data.next_observations)  # [K, batch, n_actions]
                 online_next_q = self._online_next_q_values(replay_data.next_observations) if need_online_next else None
                 target_q, values = blended_target(
                     replay_data.rewards,

@@ -7,6 +7,9 @@ from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback,
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
 from sb3_tedqn import ALGOS, TEDQN
 from sb3_tedqn.buffers import NextActionReplayBuffer
 from tests.envs import DictObsEnv, ImageEnv
@@ -62,3 +65,26 @@ def test_callback_stop_breaks_the_next_action_chain():
     buffer = model.replay_buffer
     assert isinstance(buffer, NextActionReplayBuffer)
     assert not buffer._awaiting.any()  # the lost step's successor will not be linked to the stored row
+
+
+class BatchNormExtractor(BaseFeaturesExtractor):
+    def __init__(self, observation_space, features_dim: int = 16):
+        super().__init__(observation_space, features_dim)
+        self.net = nn.Sequential(nn.Linear(observation_space.shape[0], features_dim), nn.BatchNorm1d(features_dim), nn.ReLU())
+
+    def forward(self, observations):
+        return self.net(observations)
+
+
+@pytest.mark.parametrize(("name", "n_targets", "online_next_passes"), [("dqn", 1, 0), ("ddqn", 1, 1), ("tedqn", 3, 1)])
+def test_online_pass_at_next_state_runs_in_eval_mode(name, n_targets, online_next_passes):
+    """BatchNorm in the online network: one train-mode pass (at s) per gradient step, the pass at s' in eval mode."""
+    kwargs = {} if name != "tedqn" else {"n_targets": n_targets}
+    model = ALGOS[name]("MlpPolicy", "CartPole-v1", policy_kwargs=dict(features_extractor_class=BatchNormExtractor),
+                        **TINY, **kwargs)  # fmt: skip
+    model.learn(100)
+    modes = []
+    batch_norm = model.q_net.features_extractor.net[1]
+    batch_norm.register_forward_hook(lambda module, inputs, output: modes.append(module.training))
+    model.train(gradient_steps=3, batch_size=16)
+    assert modes.count(True) == 3 and modes.count(False) == 3 * online_next_passes
