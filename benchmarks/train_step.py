@@ -67,7 +67,7 @@ def fill_buffers(variants: dict[str, Any], n: int) -> None:
             buffer.next_actions[:n] = source.next_actions[:n]
             buffer.next_action_valid[:n] = source.next_action_valid[:n]
         buffer.pos, buffer.full = n, False
-        if isinstance(model, TEDQN):
+        if isinstance(model, TEDQN) and model.n_targets > 1:  # K distinct snapshots (K = 1: the target network)
             for _ in range(model.n_targets):
                 net = copy.deepcopy(model.q_net)
                 with th.no_grad():
