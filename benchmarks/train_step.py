@@ -43,8 +43,10 @@ def zoo_cartpole() -> dict[str, Any]:
     return entry
 
 
-def make_variants(net_arch: list[int], ks: list[int]) -> dict[str, Any]:
-    common = dict(learning_starts=0, buffer_size=20_000, batch_size=64, policy_kwargs=dict(net_arch=net_arch), seed=0)
+def make_variants(net_arch: list[int], ks: list[int], device: str = "cpu") -> dict[str, Any]:
+    common = dict(
+        learning_starts=0, buffer_size=20_000, batch_size=64, policy_kwargs=dict(net_arch=net_arch), seed=0, device=device
+    )
     variants: dict[str, Any] = {"sb3_dqn": SB3DQN("MlpPolicy", "CartPole-v1", **common)}
     variants["tedqn_k1_dqn"] = TEDQN("MlpPolicy", "CartPole-v1", n_targets=1, target_mix={"dqn": 1.0}, **common)
     for k in ks:
@@ -100,8 +102,8 @@ def time_train_steps(variants: dict[str, Any], rounds: int, steps: int) -> dict[
     return {name: statistics.median(values) for name, values in samples.items()}
 
 
-def time_learn(ks: list[int], timesteps: int, rounds: int) -> dict[str, dict[str, float]]:
-    hyper = zoo_cartpole()
+def time_learn(ks: list[int], timesteps: int, rounds: int, device: str = "cpu") -> dict[str, dict[str, float]]:
+    hyper = {**zoo_cartpole(), "device": device}
     builders = {"sb3_dqn": lambda: SB3DQN("MlpPolicy", "CartPole-v1", seed=0, **hyper)}
     builders["tedqn_k1_dqn"] = lambda: TEDQN("MlpPolicy", "CartPole-v1", n_targets=1, target_mix={"dqn": 1.0}, seed=0, **hyper)
     for k in ks:
@@ -137,7 +139,7 @@ def main() -> None:
         "args": vars(args), "train_step": {}, "memory": {},
     }  # fmt: skip
     for net_arch in ([64, 64], [256, 256]):
-        variants = make_variants(net_arch, args.ks)
+        variants = make_variants(net_arch, args.ks, args.device)
         fill_buffers(variants, 5_000)
         times = time_train_steps(variants, args.rounds, args.steps)
         base = times["sb3_dqn"]
@@ -153,7 +155,7 @@ def main() -> None:
             mem = result["memory"][key][name]
             step = f"{row['us_per_step']:8.1f} us  x{row['ratio_to_sb3_dqn']:.3f}"
             print(f"  {name:16s} {step}   snapshots {mem['snapshot_bytes'] / 1024:8.1f} KiB  x{mem['ratio_to_sb3_dqn']:.1f}")
-    learn = time_learn(args.learn_ks, args.learn_timesteps, args.learn_rounds)
+    learn = time_learn(args.learn_ks, args.learn_timesteps, args.learn_rounds, args.device)
     base = learn["sb3_dqn"]["wall_s"]
     for row in learn.values():
         row["ratio_to_sb3_dqn"] = row["wall_s"] / base
