@@ -48,7 +48,7 @@ def test_zero_weight_estimators_are_dropped():
 
 
 def test_non_discrete_action_space():
-    with pytest.raises(AssertionError, match="Discrete"):
+    with pytest.raises(ValueError, match="`env`: TEDQN needs a Discrete action space"):
         TEDQN("MlpPolicy", "Pendulum-v1")
 
 
