@@ -153,6 +153,9 @@ def test_variants_and_their_validation(tmp_path):
     from sb3_tedqn.compare.grid import parse_label, run_entry
 
     assert parse_label("tedqn@n_targets=6,target_decay=0.8") == ("tedqn", {"n_targets": 6, "target_decay": 0.8})
+    assert parse_label("tedqn@target_mix={dqn: 0.5, ddqn: 0.5},n_targets=2") == (
+        "tedqn", {"target_mix": {"dqn": 0.5, "ddqn": 0.5}, "n_targets": 2})  # fmt: skip
+    assert parse_label("dqn") == ("dqn", {})
     grid = GridSpec(algos=("tedqn@n_targets=6",), seeds=(0,), **TINY)
     entry = run_entry(grid, "tedqn@n_targets=6", str(tmp_path))
     assert entry["n_targets"] == 6 and entry["n_timesteps"] == 1_000

@@ -37,15 +37,32 @@ from sb3_tedqn.zoo import ZOO_ALGOS, hyperparams_file, validate_hyperparams
 from sb3_tedqn.zoo.hyperparams import load_entry
 
 
+def _split_top_level(text: str) -> list[str]:
+    """Split on the commas that are not inside braces or brackets."""
+    parts, depth, current = [], 0, ""
+    for char in text:
+        depth += char in "{["
+        depth -= char in "}]"
+        if char == "," and depth == 0:
+            parts.append(current)
+            current = ""
+        else:
+            current += char
+    return [part for part in [*parts, current] if part.strip()]
+
+
 def parse_label(label: str) -> tuple[str, dict[str, Any]]:
-    """``tedqn@n_targets=6,target_decay=0.8`` -> ("tedqn", {"n_targets": 6, "target_decay": 0.8}); values are YAML."""
+    """
+    ``tedqn@n_targets=6,target_decay=0.8`` -> ("tedqn", {"n_targets": 6, "target_decay": 0.8}). Values are YAML,
+    so a mapping works too: ``tedqn@target_mix={dqn: 0.5, ddqn: 0.5}``.
+    """
     algo, _, spec = label.partition("@")
     overrides: dict[str, Any] = {}
-    for item in filter(None, spec.split(",")):
+    for item in _split_top_level(spec):
         key, sep, value = item.partition("=")
         if not sep:
             raise ValueError(f"Algorithm variant {label!r}: expected key=value after '@', got {item!r}")
-        overrides[key] = yaml.safe_load(value)
+        overrides[key.strip()] = yaml.safe_load(value)
     return algo, overrides
 
 
