@@ -18,6 +18,7 @@ import numpy as np
 from sb3_tedqn.compare.grid import run_status
 
 CENTRAL = "tedqn"
+FILE_BUDGET = "the hyperparameter file's n_timesteps"
 
 
 def load_run(folder: Path) -> dict[str, Any] | None:
@@ -85,6 +86,18 @@ def summarise(env: str, runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]
     return table
 
 
+def q_summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Per algorithm, at the last diagnostic: held-out max Q and predicted vs actual discounted return, per seed."""
+    summary: dict[str, Any] = {}
+    for algo, seeds in runs.items():
+        last = [r["q"] for r in seeds if "q" in r and len(r["q"]["timesteps"])]
+        if last:
+            summary[algo] = {
+                key: [float(q[key][-1]) for q in last] for key in ("heldout_q", "predicted_q", "discounted_return")
+            }
+    return summary
+
+
 def interval_estimates(table: dict[str, Any], reps: int = 2000, seed: int = 0) -> dict[str, Any]:
     """IQM of the final scores with 95% stratified bootstrap CIs, and P(TEDQN > baseline), with rliable."""
     from rliable import library as rly
@@ -112,11 +125,11 @@ def _fmt(stat: dict[str, float] | None, digits: int = 1) -> str:
 
 
 def render_markdown(
-    env: str, grid: dict[str, Any], table: dict[str, Any], intervals: dict[str, Any], figures: list[str]
+    env: str, grid: dict[str, Any], table: dict[str, Any], intervals: dict[str, Any], figures: list[str], q: dict[str, Any]
 ) -> str:
     threshold = next(iter(table.values()))["threshold"] if table else None
     lines = [f"# {env}: {', '.join(table)}", "",
-             f"Seeds {grid['seeds']}; budget {grid.get('n_timesteps') or 'the hyperparameter file'} steps; "
+             f"Seeds {grid['seeds']}; budget: {grid.get('n_timesteps') or FILE_BUDGET} steps; "
              f"evaluation every {grid['eval_freq']} steps over {grid['eval_episodes']} episodes; "
              f"reward threshold {threshold}.", "",
              "| algorithm | final score | best policy | threshold reached | first step (mean ± std) | first episode | "
@@ -141,6 +154,17 @@ def render_markdown(
     lines += ["", "Final score: the last evaluation's mean return; best policy: the best evaluation. "
               "\"TEDQN vs it\": (TEDQN − it) / |it| of the mean final score, and 1 − std(TEDQN) / std(it) "
               "of its spread over seeds.", ""]  # fmt: skip
+    if q:
+        lines += ["Value estimates at the last diagnostic, per seed (held-out max Q; on greedy episodes, predicted max Q "
+                  "and the discounted return actually obtained from the same states):", "",
+                  "| algorithm | held-out max Q: median [min, max] | predicted Q − actual return: median [min, max] |",
+                  "|---|---|---|"]  # fmt: skip
+        for algo, values in q.items():
+            held = np.asarray(values["heldout_q"])
+            gap = np.asarray(values["predicted_q"]) - np.asarray(values["discounted_return"])
+            lines.append(f"| {algo} | {np.median(held):.1f} [{held.min():.1f}, {held.max():.1f}] | "
+                         f"{np.median(gap):.1f} [{gap.min():.1f}, {gap.max():.1f}] |")  # fmt: skip
+        lines.append("")
     lines += [f"![{Path(f).stem}]({Path(f).name})" for f in figures]
     return "\n".join(lines) + "\n"
 
@@ -180,8 +204,12 @@ def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str
             right.plot(
                 steps, mean("discounted_return"), color=color, linestyle="--", label=f"{algo}: actual discounted return"
             )
-        left.set(xlabel="environment steps", ylabel="mean max Q", title="held-out states (the paper's Fig. 2b)")
-        right.set(xlabel="environment steps", ylabel="value", title="greedy episodes: predicted vs actual, same states")
+        left.set(xlabel="environment steps", ylabel="mean max Q (symlog)", title="held-out states (the paper's Fig. 2b)")
+        right.set(
+            xlabel="environment steps", ylabel="value (symlog)", title="greedy episodes: predicted vs actual, same states"
+        )
+        for axis in (left, right):  # diverging runs reach values orders of magnitude above the others
+            axis.set_yscale("symlog", linthresh=10.0)
         left.legend(fontsize=8)
         right.legend(fontsize=8)
         fig.suptitle(f"{env}: value estimates (mean over seeds)")
@@ -210,8 +238,10 @@ def make_report(out: str | Path, reps: int = 2000) -> dict[str, Any]:
     table = summarise(env, runs)
     intervals = interval_estimates(table, reps=reps)
     figures = plot(env, runs, out)
-    (out / "report.md").write_text(render_markdown(env, grid, table, intervals, figures))
-    report = {"env": env, "grid": grid, "table": table, "intervals": intervals, "figures": [Path(f).name for f in figures]}
+    q = q_summary(runs)
+    (out / "report.md").write_text(render_markdown(env, grid, table, intervals, figures, q))
+    report = {"env": env, "grid": grid, "table": table, "intervals": intervals, "q_values": q,
+              "figures": [Path(f).name for f in figures]}  # fmt: skip
     (out / "report.json").write_text(json.dumps(report, indent=2))
     print_table(table)
     print(f"\nreport: {out / 'report.md'}")
