@@ -210,3 +210,16 @@ def test_q_diagnostic_in_plain_learn(tmp_path):
     with th.no_grad():
         expected = model.q_net(th.as_tensor(callback.heldout_states)).max(dim=1)[0].mean().item()
     assert abs(callback.evaluate()["heldout_q"] - expected) < 1e-5
+
+
+def test_interval_estimates_with_variant_labels():
+    """Labels hold commas and braces; every baseline still gets its probability of improvement."""
+    from sb3_tedqn.compare.report import interval_estimates
+
+    table = {"tedqn": {"finals": [3.0, 4.0, 5.0]}, "tedqn@target_mix={dqn: 0.5, ddqn: 0.5}": {"finals": [1.0, 2.0, 3.0]},
+             "dqn": {"finals": [0.0, 0.5, 1.0]}}  # fmt: skip
+    result = interval_estimates(table, reps=50)
+    assert set(result["probability_of_improvement"]) == {"tedqn@target_mix={dqn: 0.5, ddqn: 0.5}", "dqn"}
+    assert result["probability_of_improvement"]["dqn"]["point"] == 1.0  # every TEDQN score beats every DQN score
+    # P(X > Y) by counting pairs, written out: (3 > 1, 3 > 2, 3 = 3 counts 1/2, 4 > all, 5 > all) / 9
+    assert abs(result["probability_of_improvement"]["tedqn@target_mix={dqn: 0.5, ddqn: 0.5}"]["point"] - 8.5 / 9) < 1e-9

@@ -111,11 +111,13 @@ def interval_estimates(table: dict[str, Any], reps: int = 2000, seed: int = 0) -
         "iqm": {a: {"point": float(point[a][0]), "ci95": [float(v) for v in intervals[a][:, 0]]} for a in scores}
     }
     if CENTRAL in scores:
-        pairs = {f"{CENTRAL},{a}": (scores[CENTRAL], scores[a]) for a in scores if a != CENTRAL}
+        others = [a for a in scores if a != CENTRAL]
+        pairs = {str(i): (scores[CENTRAL], scores[a]) for i, a in enumerate(others)}  # labels may hold commas
         if pairs:
             p_point, p_int = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
             result["probability_of_improvement"] = {
-                k.split(",")[1]: {"point": float(p_point[k]), "ci95": [float(v) for v in np.ravel(p_int[k])]} for k in pairs
+                a: {"point": float(p_point[str(i)]), "ci95": [float(v) for v in np.ravel(p_int[str(i)])]}
+                for i, a in enumerate(others)
             }
     return result
 
