@@ -178,8 +178,9 @@ def run_status(folder: Path) -> dict[str, Any] | None:
 
 
 def grid_runs(grid: GridSpec, out: Path) -> list[RunSpec]:
+    # seed-major (every algorithm's first seed, then the second, ...): a grid stopped early stays like for like
     return [
-        RunSpec(grid, label, seed, str(out / "runs" / label / f"seed{seed}")) for label in grid.algos for seed in grid.seeds
+        RunSpec(grid, label, seed, str(out / "runs" / label / f"seed{seed}")) for seed in grid.seeds for label in grid.algos
     ]
 
 
