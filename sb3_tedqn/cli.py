@@ -55,7 +55,6 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
                 yaml.safe_dump({known.env: entry}, file)
             print(f"Using hyperparameter entry {entry_name(known.env, known.setting)!r}")
     if known.conf_file is None or known.setting:
-        rest = [arg for arg in rest]
         for flag in ("-conf", "--conf-file"):
             if flag in rest:
                 index = rest.index(flag)
