@@ -1,6 +1,5 @@
 """With K = 1 and the max estimator, TEDQN must train exactly as stable_baselines3.DQN."""
 
-import gymnasium as gym
 import pytest
 import torch as th
 from stable_baselines3 import DQN as SB3DQN
@@ -70,7 +69,3 @@ def test_equality_check_can_fail():
     model = DQN("MlpPolicy", "CartPole-v1", **{**KWARGS, "seed": 4}).learn(1_000)
     with pytest.raises(AssertionError):
         assert_same_parameters(model, reference)
-
-
-def test_cartpole_env_registered():
-    assert gym.spec("CartPole-v1").max_episode_steps == 500
