@@ -82,7 +82,8 @@ def summarise(env: str, runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]
                 continue
             base_mean, base_std = row["final"]["mean"], row["final"]["std"]
             row["tedqn_improvement_pct"] = 100 * (central["final"]["mean"] - base_mean) / abs(base_mean) if base_mean else None
-            row["tedqn_std_reduction_pct"] = 100 * (1 - central["final"]["std"] / base_std) if base_std else None
+            spread_known = base_std and central["final"]["n"] >= 2 and row["final"]["n"] >= 2  # one seed has no spread
+            row["tedqn_std_reduction_pct"] = 100 * (1 - central["final"]["std"] / base_std) if spread_known else None
     return table
 
 
