@@ -311,8 +311,8 @@ class TEDQN(SB3DQN):
             th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
             self.policy.optimizer.step()
 
-        # The diagnostics of the last gradient step, computed only when the logs are written (see dump_logs)
-        self._last_step = (replay_data, discounts, current_q.detach(), target_q, values, member_q, weights)
+        if gradient_steps > 0:  # the diagnostics of the last gradient step, computed when the logs are written
+            self._last_step = (replay_data, discounts, current_q.detach(), target_q, values, member_q, weights)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", np.mean(losses))

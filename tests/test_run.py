@@ -88,3 +88,10 @@ def test_online_pass_at_next_state_runs_in_eval_mode(name, n_targets, online_nex
     batch_norm.register_forward_hook(lambda module, inputs, output: modes.append(module.training))
     model.train(gradient_steps=3, batch_size=16)
     assert modes.count(True) == 3 and modes.count(False) == 3 * online_next_passes
+
+
+def test_train_with_zero_gradient_steps():
+    model = TEDQN("MlpPolicy", "CartPole-v1", **TINY).learn(100)
+    updates = model._n_updates
+    model.train(gradient_steps=0, batch_size=16)
+    assert model._n_updates == updates
