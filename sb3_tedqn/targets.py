@@ -54,16 +54,11 @@ def greedy_value(q_values: th.Tensor) -> th.Tensor:
     return q_values.max(dim=1)[0].reshape(-1, 1)
 
 
-def expected_sarsa_value(ensemble_q: th.Tensor, online_next_q: th.Tensor, exploration_rate: float) -> th.Tensor:
-    """
-    Σ_a π_ε(a | s') Q_T(s', a) for the ε-greedy policy on the online network (ties go to the first action,
-    as in SB3's ``predict``): ε · mean_a Q_T(s', a) + (1 - ε) · Q_T(s', argmax_a Q(s', a; θ)). Shape [batch, 1].
-    """
-    greedy = th.gather(ensemble_q, dim=1, index=online_next_q.argmax(dim=1, keepdim=True))
-    return _expected_from_greedy(ensemble_q, greedy, exploration_rate)
-
-
 def _expected_from_greedy(ensemble_q: th.Tensor, greedy: th.Tensor, exploration_rate: float) -> th.Tensor:
+    """
+    Σ_a π_ε(a | s') Q_T(s', a) for the ε-greedy policy on the online network: ε · mean_a Q_T(s', a)
+    + (1 - ε) · Q_T(s', argmax_a Q(s', a; θ)), given ``greedy`` = Q_T at the online argmax (ties: first action).
+    """
     return exploration_rate * ensemble_q.mean(dim=1, keepdim=True) + (1.0 - exploration_rate) * greedy
 
 

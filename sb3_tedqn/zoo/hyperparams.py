@@ -24,7 +24,7 @@ ZOO_KEYS = frozenset(
      "vec_env_wrapper", "callback", "normalize", "normalize_kwargs"}
 )  # fmt: skip
 # TEDQN arguments a YAML entry must not set (the zoo sets them itself)
-_NOT_FROM_YAML = frozenset({"self", "policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
+_NOT_FROM_YAML = frozenset({"policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
 
 
 class HyperparameterError(ValueError):

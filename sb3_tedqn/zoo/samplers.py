@@ -15,9 +15,6 @@ from rl_zoo3.hyperparams_opt import convert_offpolicy_params, sample_dqn_params
 
 from sb3_tedqn.targets import ESTIMATORS
 
-MIX_ESTIMATORS = ("dqn", "sarsa", "ddqn", "expected_sarsa")
-assert set(MIX_ESTIMATORS) == set(ESTIMATORS)
-
 
 def _suggest_ensemble(trial: optuna.Trial, n_targets: bool, decay: bool, mix: bool) -> dict[str, Any]:
     params: dict[str, Any] = {}
@@ -26,7 +23,7 @@ def _suggest_ensemble(trial: optuna.Trial, n_targets: bool, decay: bool, mix: bo
     if decay:
         params["target_decay"] = trial.suggest_float("target_decay", 0.3, 1.0)
     if mix:
-        for name in MIX_ESTIMATORS:
+        for name in ESTIMATORS:
             params[f"beta_{name}"] = trial.suggest_float(f"beta_{name}", 0.0, 1.0)
     return params
 
@@ -34,7 +31,7 @@ def _suggest_ensemble(trial: optuna.Trial, n_targets: bool, decay: bool, mix: bo
 def _ensemble_from_params(params: dict[str, Any]) -> dict[str, Any]:
     """n_targets, target_decay and target_mix from a trial's raw parameters (the others are left to the zoo)."""
     out: dict[str, Any] = {key: params[key] for key in ("n_targets", "target_decay") if key in params}
-    raw = {name: float(params[f"beta_{name}"]) for name in MIX_ESTIMATORS if f"beta_{name}" in params}
+    raw = {name: float(params[f"beta_{name}"]) for name in ESTIMATORS if f"beta_{name}" in params}
     if raw:
         total = sum(raw.values())
         out["target_mix"] = {n: w / total for n, w in raw.items() if w > 0} if total > 0 else {"dqn": 1.0}
