@@ -11,7 +11,10 @@ Measures, with single-threaded torch:
    (the ensemble's own cost), ``tedqn_k1_dqn`` the K = 1 DQN case;
 2. wall time and steps per second of a full ``learn()`` on CartPole-v1 with this package's zoo hyperparameters;
 3. the memory held by the target snapshots.
-Prints the ratios to SB3's DQN and writes them as JSON. Rounds alternate the variants so machine noise hits all.
+``tedqn_k6_compiled`` is K = 6 with ``compile_train_step=True`` (its learn() wall time includes the compilation).
+Prints the ratios to SB3's DQN and writes them as JSON. Rounds alternate the variants so machine noise hits all;
+a ratio is the median over rounds of (variant time / SB3 DQN time in the same round), a paired statistic that a
+slow round does not move (the ratio of the medians is written beside it).
 """
 
 import argparse
@@ -43,7 +46,7 @@ def zoo_cartpole() -> dict[str, Any]:
     return entry
 
 
-def make_variants(net_arch: list[int], ks: list[int], device: str = "cpu") -> dict[str, Any]:
+def make_variants(net_arch: list[int], ks: list[int], device: str = "cpu", compiled_ks: list[int] = ()) -> dict[str, Any]:
     common = dict(
         learning_starts=0, buffer_size=20_000, batch_size=64, policy_kwargs=dict(net_arch=net_arch), seed=0, device=device
     )
@@ -53,6 +56,10 @@ def make_variants(net_arch: list[int], ks: list[int], device: str = "cpu") -> di
         variants[f"tedqn_k{k}"] = TEDQN("MlpPolicy", "CartPole-v1", n_targets=k, target_mix=MIX, **common)
         if k > 1:  # the ensemble alone (max estimator, as Averaged-DQN): separates its cost from the blend's
             variants[f"ensemble_k{k}_dqn"] = TEDQN("MlpPolicy", "CartPole-v1", n_targets=k, target_mix={"dqn": 1.0}, **common)
+    for k in compiled_ks:  # the optional compiled train step (compile_train_step=True)
+        variants[f"tedqn_k{k}_compiled"] = TEDQN(
+            "MlpPolicy", "CartPole-v1", n_targets=k, target_mix=MIX, compile_train_step=True, **common
+        )
     return variants
 
 
@@ -88,9 +95,13 @@ def snapshot_bytes(model: Any) -> int:
     return target
 
 
-def time_train_steps(variants: dict[str, Any], rounds: int, steps: int) -> dict[str, float]:
+def time_train_steps(variants: dict[str, Any], rounds: int, steps: int) -> dict[str, dict[str, float]]:
+    """
+    Per variant: the median time per step, the median over rounds of its ratio to SB3's DQN in the same round
+    (paired: a slow round slows both), and the ratio of the medians.
+    """
     samples: dict[str, list[float]] = {name: [] for name in variants}
-    for model in variants.values():  # warm up
+    for model in variants.values():  # warm up (and compile, for the compiled variants)
         model.train(gradient_steps=20, batch_size=64)
     for r in range(rounds):
         names = list(variants) if r % 2 == 0 else list(reversed(variants))
@@ -99,15 +110,29 @@ def time_train_steps(variants: dict[str, Any], rounds: int, steps: int) -> dict[
             start = time.perf_counter()
             variants[name].train(gradient_steps=steps, batch_size=64)
             samples[name].append((time.perf_counter() - start) / steps)
-    return {name: statistics.median(values) for name, values in samples.items()}
+    base = samples["sb3_dqn"]
+    return {
+        name: {
+            "us_per_step": statistics.median(values) * 1e6,
+            "ratio_to_sb3_dqn": statistics.median(v / b for v, b in zip(values, base, strict=True)),
+            "ratio_of_medians": statistics.median(values) / statistics.median(base),
+        }
+        for name, values in samples.items()
+    }
 
 
-def time_learn(ks: list[int], timesteps: int, rounds: int, device: str = "cpu") -> dict[str, dict[str, float]]:
+def time_learn(
+    ks: list[int], timesteps: int, rounds: int, device: str = "cpu", compiled_ks: list[int] = ()
+) -> dict[str, dict[str, float]]:
     hyper = {**zoo_cartpole(), "device": device}
     builders = {"sb3_dqn": lambda: SB3DQN("MlpPolicy", "CartPole-v1", seed=0, **hyper)}
     builders["tedqn_k1_dqn"] = lambda: TEDQN("MlpPolicy", "CartPole-v1", n_targets=1, target_mix={"dqn": 1.0}, seed=0, **hyper)
     for k in ks:
         builders[f"tedqn_k{k}"] = lambda k=k: TEDQN("MlpPolicy", "CartPole-v1", n_targets=k, target_mix=MIX, seed=0, **hyper)
+    for k in compiled_ks:  # the wall time includes the compilation
+        builders[f"tedqn_k{k}_compiled"] = lambda k=k: TEDQN(
+            "MlpPolicy", "CartPole-v1", n_targets=k, target_mix=MIX, compile_train_step=True, seed=0, **hyper
+        )
     walls: dict[str, list[float]] = {name: [] for name in builders}
     for r in range(rounds):
         for name in list(builders) if r % 2 == 0 else list(reversed(builders)):
@@ -115,7 +140,15 @@ def time_learn(ks: list[int], timesteps: int, rounds: int, device: str = "cpu") 
             start = time.perf_counter()
             model.learn(timesteps)
             walls[name].append(time.perf_counter() - start)
-    return {n: {"wall_s": statistics.median(w), "steps_per_s": timesteps / statistics.median(w)} for n, w in walls.items()}
+    base = walls["sb3_dqn"]
+    return {
+        n: {
+            "wall_s": statistics.median(w),
+            "steps_per_s": timesteps / statistics.median(w),
+            "ratio_to_sb3_dqn": statistics.median(v / b for v, b in zip(w, base, strict=True)),
+        }
+        for n, w in walls.items()
+    }
 
 
 def main() -> None:
@@ -123,6 +156,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="few rounds, small budgets")
     parser.add_argument("--ks", type=int, nargs="+", default=[1, 3, 6, 10])
     parser.add_argument("--learn-ks", type=int, nargs="+", default=[1, 6])
+    parser.add_argument("--compiled-ks", type=int, nargs="*", default=[6], help="K of the compile_train_step variants")
     parser.add_argument("--rounds", type=int, default=15)
     parser.add_argument("--steps", type=int, default=200, help="gradient steps per timed call")
     parser.add_argument("--learn-timesteps", type=int, default=20_000)
@@ -139,12 +173,10 @@ def main() -> None:
         "args": vars(args), "train_step": {}, "memory": {},
     }  # fmt: skip
     for net_arch in ([64, 64], [256, 256]):
-        variants = make_variants(net_arch, args.ks, args.device)
+        variants = make_variants(net_arch, args.ks, args.device, args.compiled_ks)
         fill_buffers(variants, 5_000)
-        times = time_train_steps(variants, args.rounds, args.steps)
-        base = times["sb3_dqn"]
         key = "x".join(map(str, net_arch))
-        result["train_step"][key] = {n: {"us_per_step": t * 1e6, "ratio_to_sb3_dqn": t / base} for n, t in times.items()}
+        result["train_step"][key] = time_train_steps(variants, args.rounds, args.steps)
         base_bytes = snapshot_bytes(variants["sb3_dqn"])
         result["memory"][key] = {
             n: {"snapshot_bytes": snapshot_bytes(m), "ratio_to_sb3_dqn": snapshot_bytes(m) / base_bytes}
@@ -153,12 +185,9 @@ def main() -> None:
         print(f"\ngradient step, net_arch {net_arch} (median of {args.rounds} rounds x {args.steps} steps)")
         for name, row in result["train_step"][key].items():
             mem = result["memory"][key][name]
-            step = f"{row['us_per_step']:8.1f} us  x{row['ratio_to_sb3_dqn']:.3f}"
+            step = f"{row['us_per_step']:8.1f} us  x{row['ratio_to_sb3_dqn']:.3f} (of medians x{row['ratio_of_medians']:.3f})"
             print(f"  {name:16s} {step}   snapshots {mem['snapshot_bytes'] / 1024:8.1f} KiB  x{mem['ratio_to_sb3_dqn']:.1f}")
-    learn = time_learn(args.learn_ks, args.learn_timesteps, args.learn_rounds, args.device)
-    base = learn["sb3_dqn"]["wall_s"]
-    for row in learn.values():
-        row["ratio_to_sb3_dqn"] = row["wall_s"] / base
+    learn = time_learn(args.learn_ks, args.learn_timesteps, args.learn_rounds, args.device, args.compiled_ks)
     result["learn"] = learn
     print(f"\nlearn({args.learn_timesteps}) on CartPole-v1, zoo hyperparameters (median of {args.learn_rounds})")
     for name, row in learn.items():

@@ -61,7 +61,15 @@ class TargetEnsemble(nn.Module):
         self.newest = 0
         self.n_present = 1
         self._mlp = _mlp_layers(template)
+        # per layer of a batchable MLP: its elementwise module, or the keys of its stacked weight and bias
         self._mlp_plan: list[tuple[str, str | None] | nn.Module] | None = None
+        if self._mlp is not None:
+            self._mlp_plan = [
+                (self._key(f"q_net.{i}.weight"), self._key(f"q_net.{i}.bias") if layer.bias is not None else None)
+                if isinstance(layer, nn.Linear)
+                else layer
+                for i, layer in enumerate(self._mlp)
+            ]
         self._use_vmap = True
         self._weights_cache: dict[tuple[float, int, int, str], th.Tensor] = {}
 
@@ -136,14 +144,7 @@ class TargetEnsemble(nn.Module):
     def _forward_mlp(self, obs: Any) -> th.Tensor:
         template = self.template
         features = template.extract_features(obs, template.features_extractor)  # [batch, features]
-        if self._mlp_plan is None:  # buffer names per layer, resolved once
-            assert self._mlp is not None
-            self._mlp_plan = [
-                (self._key(f"q_net.{i}.weight"), self._key(f"q_net.{i}.bias") if layer.bias is not None else None)
-                if isinstance(layer, nn.Linear)
-                else layer
-                for i, layer in enumerate(self._mlp)
-            ]
+        assert self._mlp_plan is not None
         buffers = cast(dict[str, th.Tensor], self._buffers)
         hidden = features
         for step in self._mlp_plan:

@@ -54,7 +54,7 @@ def greedy_value(q_values: th.Tensor) -> th.Tensor:
     return q_values.max(dim=1)[0].reshape(-1, 1)
 
 
-def _expected_from_greedy(ensemble_q: th.Tensor, greedy: th.Tensor, exploration_rate: float) -> th.Tensor:
+def _expected_from_greedy(ensemble_q: th.Tensor, greedy: th.Tensor, exploration_rate: th.Tensor | float) -> th.Tensor:
     """
     Σ_a π_ε(a | s') Q_T(s', a) for the ε-greedy policy on the online network: ε · mean_a Q_T(s', a)
     + (1 - ε) · Q_T(s', argmax_a Q(s', a; θ)), given ``greedy`` = Q_T at the online argmax (ties: first action).
@@ -68,7 +68,7 @@ def bootstrap_values(
     online_next_q: th.Tensor | None = None,
     next_actions: th.Tensor | None = None,
     next_action_valid: th.Tensor | None = None,
-    exploration_rate: float = 0.0,
+    exploration_rate: th.Tensor | float = 0.0,
 ) -> dict[str, th.Tensor]:
     """
     The bootstrap value v_k(s') of every estimator named in ``target_mix`` (weights are not applied here).
@@ -103,7 +103,8 @@ def bootstrap_values(
         if "sarsa" in target_mix:
             assert next_actions is not None and next_action_valid is not None, "sarsa needs the next actions and their mask"
             taken = th.gather(ensemble_q, dim=1, index=next_actions.long())
-            if bool(next_action_valid.all()):
+            # (compiled: no data-dependent branch, th.where gives the same values)
+            if not th.compiler.is_compiling() and bool(next_action_valid.all()):
                 values["sarsa"] = taken
             else:
                 fallback = expected if expected is not None else _expected_from_greedy(ensemble_q, greedy, exploration_rate)
@@ -121,7 +122,8 @@ def blend(values: Mapping[str, th.Tensor], target_mix: Mapping[str, float]) -> t
     if len(target_mix) == 1 and next(iter(target_mix.values())) == 1.0:
         return values[next(iter(target_mix))]
     stacked = th.cat([values[name] for name in target_mix], dim=1)  # [batch, n_estimators]
-    return th.matmul(stacked, _betas(tuple(target_mix.values()), stacked.dtype, stacked.device)).reshape(-1, 1)
+    betas = _betas.__wrapped__ if th.compiler.is_compiling() else _betas  # compiled: a constant of the graph
+    return th.matmul(stacked, betas(tuple(target_mix.values()), stacked.dtype, stacked.device)).reshape(-1, 1)
 
 
 @functools.lru_cache(maxsize=32)
@@ -139,7 +141,7 @@ def blended_target(
     online_next_q: th.Tensor | None = None,
     next_actions: th.Tensor | None = None,
     next_action_valid: th.Tensor | None = None,
-    exploration_rate: float = 0.0,
+    exploration_rate: th.Tensor | float = 0.0,
 ) -> tuple[th.Tensor, dict[str, th.Tensor]]:
     """
     The TEDQN target y = r + γ (1 - done) Σ_k β_k v_k(s') with every v_k computed on Q_T.

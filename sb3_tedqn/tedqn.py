@@ -55,6 +55,15 @@ def check_target_decay(target_decay: Any) -> float | Schedule:
     return float(target_decay)
 
 
+def check_compile_train_step(compile_train_step: Any) -> bool | dict[str, Any]:
+    """False, True, or a mapping of ``torch.compile`` keyword arguments (e.g. ``{"mode": "max-autotune"}``)."""
+    if isinstance(compile_train_step, bool):
+        return compile_train_step
+    if isinstance(compile_train_step, Mapping) and all(isinstance(key, str) for key in compile_train_step):
+        return dict(compile_train_step)
+    raise ValueError(f"`compile_train_step` must be a bool or a dict of torch.compile arguments, got {compile_train_step!r}")
+
+
 def check_target_mix(target_mix: Any) -> dict[str, float]:
     """β: estimator name -> weight >= 0, summing to 1. Returns only the estimators of positive weight."""
     if not isinstance(target_mix, Mapping) or len(target_mix) == 0:
@@ -89,6 +98,10 @@ class TEDQN(SB3DQN):
     :param target_mix: β, estimator name -> weight (>= 0, summing to 1) over ``dqn``, ``sarsa``, ``ddqn`` and
         ``expected_sarsa`` (ε-greedy on the online network with the current exploration rate). Estimators of
         weight 0 are not computed.
+    :param compile_train_step: off by default. ``True`` (or a dict of ``torch.compile`` keyword arguments)
+        compiles the gradient step with ``torch.compile``: the targets, loss and backward as one function and
+        gradient clipping + the optimizer step as another. The first ``train()`` call pays the compilation (about
+        20 s on a 2-core CPU); results equal the eager step within floating-point tolerance, not bit for bit.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -126,6 +139,7 @@ class TEDQN(SB3DQN):
         n_targets: int = 3,
         target_decay: float | Schedule = 1.0,
         target_mix: Mapping[str, float] | None = None,
+        compile_train_step: bool | Mapping[str, Any] = False,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -137,6 +151,7 @@ class TEDQN(SB3DQN):
         self.n_targets = check_n_targets(n_targets)
         self.target_decay = check_target_decay(target_decay)
         self.target_mix = check_target_mix(DEFAULT_TARGET_MIX if target_mix is None else target_mix)
+        self.compile_train_step = check_compile_train_step(compile_train_step)
         try:
             super().__init__(
                 policy,
@@ -225,6 +240,7 @@ class TEDQN(SB3DQN):
         self._mode_dependent = any(isinstance(module, _MODE_DEPENDENT) for module in self.q_net.modules())
         self._last_step: tuple[Any, ...] | None = None
         self._one = th.ones(1, device=self.device)
+        self._compiled_step: tuple[Any, Any] | None = None
 
     def _on_step(self) -> None:
         super()._on_step()
@@ -265,6 +281,48 @@ class TEDQN(SB3DQN):
             self.q_net.set_training_mode(True)
         return online_next
 
+    def _step_loss(
+        self, replay_data: Any, discounts: th.Tensor | float, weights: th.Tensor, exploration_rate: th.Tensor | float
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, dict[str, th.Tensor], th.Tensor]:
+        """The blended target and DQN's Huber loss of one batch (compiled as one function with compile_train_step)."""
+        need_next_actions = self.needs_next_actions
+        with th.no_grad():
+            # every snapshot at s' (with K = 1, the target network itself, as in DQN)
+            member_q = self.policy.target_ensemble(replay_data.next_observations)  # [K, batch, n_actions]
+            need_online_next = not NEEDS_ONLINE_NEXT.isdisjoint(self.target_mix)
+            online_next_q = self._online_next_q_values(replay_data.next_observations) if need_online_next else None
+            target_q, values = blended_target(
+                replay_data.rewards,
+                replay_data.dones,
+                discounts,
+                member_q,
+                weights,
+                self.target_mix,
+                online_next_q=online_next_q,
+                next_actions=replay_data.next_actions if need_next_actions else None,
+                next_action_valid=replay_data.next_action_valid if need_next_actions else None,
+                exploration_rate=exploration_rate,
+            )
+
+        # Q-values of the actions taken, and the Huber loss as in DQN
+        current_q = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
+        loss = F.smooth_l1_loss(current_q, target_q)
+        return loss, current_q, target_q, values, member_q
+
+    def _optimizer_step(self) -> None:
+        """Gradient clipping and the optimizer step, as in DQN."""
+        th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+        self.policy.optimizer.step()
+
+    def _train_step_functions(self) -> tuple[Any, Any]:
+        """(step_loss, optimizer_step): the methods themselves, or their torch.compile'd versions (built once)."""
+        if not self.compile_train_step:
+            return self._step_loss, self._optimizer_step
+        if self._compiled_step is None:
+            options = {} if self.compile_train_step is True else dict(self.compile_train_step)
+            self._compiled_step = (th.compile(self._step_loss, **options), th.compile(self._optimizer_step, **options))
+        return self._compiled_step
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         # Switch to train mode (this affects batch norm / dropout)
         self.policy.set_training_mode(True)
@@ -275,41 +333,23 @@ class TEDQN(SB3DQN):
             if self.n_targets > 1
             else self._one
         )
-        need_online_next = not NEEDS_ONLINE_NEXT.isdisjoint(self.target_mix)
-        need_next_actions = self.needs_next_actions
+        step_loss, optimizer_step = self._train_step_functions()
+        # compiled: ε as a tensor, so that its changes do not recompile
+        exploration_rate = (
+            th.tensor(self.exploration_rate, device=self.device) if self.compile_train_step else self.exploration_rate
+        )
 
         losses = []
         for _ in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             # For n-step replay, the discount factor is gamma**n_steps (when no early termination)
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
-
-            with th.no_grad():
-                # every snapshot at s' (with K = 1, the target network itself, as in DQN)
-                member_q = self.policy.target_ensemble(replay_data.next_observations)  # [K, batch, n_actions]
-                online_next_q = self._online_next_q_values(replay_data.next_observations) if need_online_next else None
-                target_q, values = blended_target(
-                    replay_data.rewards,
-                    replay_data.dones,
-                    discounts,
-                    member_q,
-                    weights,
-                    self.target_mix,
-                    online_next_q=online_next_q,
-                    next_actions=replay_data.next_actions if need_next_actions else None,  # type: ignore[union-attr]
-                    next_action_valid=replay_data.next_action_valid if need_next_actions else None,  # type: ignore[union-attr]
-                    exploration_rate=self.exploration_rate,
-                )
-
-            # Q-values of the actions taken, and the Huber loss as in DQN
-            current_q = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
-            loss = F.smooth_l1_loss(current_q, target_q)
+            loss, current_q, target_q, values, member_q = step_loss(replay_data, discounts, weights, exploration_rate)
             losses.append(loss.item())
 
             self.policy.optimizer.zero_grad()
             loss.backward()
-            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-            self.policy.optimizer.step()
+            optimizer_step()
 
         if gradient_steps > 0:  # the diagnostics of the last gradient step, computed when the logs are written
             self._last_step = (replay_data, discounts, current_q.detach(), target_q, values, member_q, weights)
@@ -362,7 +402,14 @@ class TEDQN(SB3DQN):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "target_decay_schedule", "_mode_dependent", "_last_step", "_one"]
+        return [
+            *super()._excluded_save_params(),
+            "target_decay_schedule",
+            "_mode_dependent",
+            "_last_step",
+            "_one",
+            "_compiled_step",
+        ]
 
     # Checkpoints that resume exactly (see sb3_tedqn.checkpoint)
     def save_checkpoint(self, path: str) -> None:
