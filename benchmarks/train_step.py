@@ -101,8 +101,11 @@ def time_train_steps(variants: dict[str, Any], rounds: int, steps: int) -> dict[
     (paired: a slow round slows both), and the ratio of the medians.
     """
     samples: dict[str, list[float]] = {name: [] for name in variants}
-    for model in variants.values():  # warm up (and compile, for the compiled variants)
+    first_call: dict[str, float] = {}
+    for name, model in variants.items():  # warm up (and compile, for the compiled variants)
+        start = time.perf_counter()
         model.train(gradient_steps=20, batch_size=64)
+        first_call[name] = time.perf_counter() - start
     for r in range(rounds):
         names = list(variants) if r % 2 == 0 else list(reversed(variants))
         for name in names:
@@ -116,6 +119,7 @@ def time_train_steps(variants: dict[str, Any], rounds: int, steps: int) -> dict[
             "us_per_step": statistics.median(values) * 1e6,
             "ratio_to_sb3_dqn": statistics.median(v / b for v, b in zip(values, base, strict=True)),
             "ratio_of_medians": statistics.median(values) / statistics.median(base),
+            "first_call_s": first_call[name],  # 20 steps, with the compilation for the compiled variants
         }
         for name, values in samples.items()
     }
@@ -186,6 +190,7 @@ def main() -> None:
         for name, row in result["train_step"][key].items():
             mem = result["memory"][key][name]
             step = f"{row['us_per_step']:8.1f} us  x{row['ratio_to_sb3_dqn']:.3f} (of medians x{row['ratio_of_medians']:.3f})"
+            step += f"  first call {row['first_call_s']:5.1f} s"
             print(f"  {name:16s} {step}   snapshots {mem['snapshot_bytes'] / 1024:8.1f} KiB  x{mem['ratio_to_sb3_dqn']:.1f}")
     learn = time_learn(args.learn_ks, args.learn_timesteps, args.learn_rounds, args.device, args.compiled_ks)
     result["learn"] = learn
