@@ -86,7 +86,8 @@ LunarLander-v3:
   target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
 
 # The paper's own setting (Chen et al. 2018, section 4.1): Adam, learning rate 1e-5, batch 32, target update
-# every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_fraction = 5000 / n_timesteps),
+# every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_steps, a key of
+# sb3-tedqn: it becomes exploration_fraction = 5000 / the run's n_timesteps, -n included),
 # replay memory 10,000. Not given by the paper, chosen here: gamma 0.99, one gradient step per env step,
 # net_arch [64, 64], learning_starts 1000, and the budget n_timesteps (the paper ran 10,000 episodes).
 # Episode cap: the gymnasium env's own (500 steps).
@@ -103,14 +104,15 @@ paper/CartPole-v1:
   gradient_steps: 1
   exploration_initial_eps: 1.0
   exploration_final_eps: 0.01
-  exploration_fraction: 0.01
+  exploration_steps: 5000
   policy_kwargs: "dict(net_arch=[64, 64])"
   n_targets: 3
   target_decay: 1.0
   target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
 
 # The paper's own setting (Chen et al. 2018, section 4.1): Adam, learning rate 1e-5, batch 32, target update
-# every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_fraction = 5000 / n_timesteps),
+# every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_steps, a key of
+# sb3-tedqn: it becomes exploration_fraction = 5000 / the run's n_timesteps, -n included),
 # replay memory 10,000. Not given by the paper, chosen here: gamma 0.99, one gradient step per env step,
 # net_arch [64, 64], learning_starts 1000, and the budget n_timesteps (the paper ran 10,000 episodes).
 # Episode cap: the gymnasium env's own (200 steps).
@@ -127,14 +129,15 @@ paper/MountainCar-v0:
   gradient_steps: 1
   exploration_initial_eps: 1.0
   exploration_final_eps: 0.01
-  exploration_fraction: 0.01
+  exploration_steps: 5000
   policy_kwargs: "dict(net_arch=[64, 64])"
   n_targets: 3
   target_decay: 1.0
   target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
 
 # The paper's own setting (Chen et al. 2018, section 4.1): Adam, learning rate 1e-5, batch 32, target update
-# every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_fraction = 5000 / n_timesteps),
+# every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_steps, a key of
+# sb3-tedqn: it becomes exploration_fraction = 5000 / the run's n_timesteps, -n included),
 # replay memory 10,000. Not given by the paper, chosen here: gamma 0.99, one gradient step per env step,
 # net_arch [64, 64], learning_starts 1000, and the budget n_timesteps (the paper ran 10,000 episodes).
 # Episode cap: the gymnasium env's own (1000 steps).
@@ -151,7 +154,7 @@ paper/LunarLander-v3:
   gradient_steps: 1
   exploration_initial_eps: 1.0
   exploration_final_eps: 0.01
-  exploration_fraction: 0.01
+  exploration_steps: 5000
   policy_kwargs: "dict(net_arch=[64, 64])"
   n_targets: 3
   target_decay: 1.0

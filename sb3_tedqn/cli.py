@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import yaml
 
 from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, register, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import entry_name, load_entry
+from sb3_tedqn.zoo.hyperparams import entry_name, resolve_entry
 
 
 def _pre_parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
@@ -30,6 +30,7 @@ def _pre_parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument("--env", default="CartPole-v1")
     parser.add_argument("-conf", "--conf-file", default=None)
     parser.add_argument("--setting", default=None)
+    parser.add_argument("-n", "--n-timesteps", type=int, default=-1)
     known, _ = parser.parse_known_args(argv)
     rest = list(argv)
     if known.setting is not None:  # --setting is ours, not the zoo's
@@ -47,14 +48,14 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
         raise HyperparameterError(f"Unknown algorithm {known.algo!r}; this package runs: {', '.join(ZOO_ALGOS)}")
     path = known.conf_file or str(hyperparams_file(known.algo))
     if path.endswith((".yml", ".yaml")):
-        validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting)
-        if known.setting:  # rl_zoo3 looks entries up by env id: hand it a file with that one entry
-            entry = load_entry(path, known.env, known.setting)
-            handle, path = tempfile.mkstemp(prefix=f"{known.algo}-{known.setting}-", suffix=".yml")
+        entry = validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting)
+        resolved = resolve_entry(entry, known.n_timesteps)
+        if known.setting or resolved != entry:  # rl_zoo3 looks entries up by env id: hand it a file with that one entry
+            handle, path = tempfile.mkstemp(prefix=f"{known.algo}-{known.setting or 'entry'}-", suffix=".yml")
             with os.fdopen(handle, "w") as file:
-                yaml.safe_dump({known.env: entry}, file)
+                yaml.safe_dump({known.env: resolved}, file)
             print(f"Using hyperparameter entry {entry_name(known.env, known.setting)!r}")
-    if known.conf_file is None or known.setting:
+    if known.conf_file is None or path != known.conf_file:
         for flag in ("-conf", "--conf-file"):
             if flag in rest:
                 index = rest.index(flag)

@@ -136,3 +136,33 @@ def test_hyperparams_travel_in_the_wheel(tmp_path):
     for algo in ZOO_ALGOS:
         assert f"sb3_tedqn/hyperparams/{algo}.yml" in names
     assert sorted(p.stem for p in hyperparams_dir().glob("*.yml")) == sorted(ZOO_ALGOS)
+
+
+@pytest.mark.parametrize("budget, expected", [(None, 5000 / 500_000), (20_000, 5000 / 20_000), (4_000, 1.0)])
+def test_paper_epsilon_decays_over_5000_steps_whatever_the_budget(tmp_path, monkeypatch, budget, expected):
+    import tempfile
+
+    from sb3_tedqn.cli import prepare_train_argv
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    extra = [] if budget is None else ["-n", str(budget)]
+    argv = prepare_train_argv(["--algo", "dsn", "--env", "CartPole-v1", "--setting", "paper", *extra])
+    entry = yaml.safe_load(Path(argv[argv.index("-conf") + 1]).read_text())["CartPole-v1"]
+    assert "exploration_steps" not in entry  # rl_zoo3 would reject it
+    assert entry["exploration_fraction"] == pytest.approx(expected)
+
+
+def test_compare_resolves_exploration_steps_for_its_budget(tmp_path):
+    from sb3_tedqn.compare.grid import GridSpec, run_entry
+
+    grid = GridSpec(algos=("tedqn",), seeds=(0,), env="CartPole-v1", setting="paper", n_timesteps=10_000)
+    entry = run_entry(grid, "tedqn", str(tmp_path))
+    assert "exploration_steps" not in entry and entry["exploration_fraction"] == pytest.approx(0.5)
+
+
+def test_exploration_steps_and_fraction_together_are_refused(tmp_path):
+    entry = {**yaml.safe_load(hyperparams_file("tedqn").read_text())["paper/CartPole-v1"], "exploration_fraction": 0.1}
+    path = tmp_path / "tedqn.yml"
+    path.write_text(yaml.safe_dump({"paper/CartPole-v1": entry}))
+    with pytest.raises(HyperparameterError, match="not both"):
+        validate_hyperparams(path, ZOO_ALGOS["tedqn"], "CartPole-v1", "paper")

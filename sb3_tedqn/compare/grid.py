@@ -34,7 +34,7 @@ from typing import Any
 import yaml
 
 from sb3_tedqn.zoo import ZOO_ALGOS, hyperparams_file, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import load_entry
+from sb3_tedqn.zoo.hyperparams import load_entry, resolve_entry
 
 
 def _split_top_level(text: str) -> list[str]:
@@ -109,6 +109,7 @@ def run_entry(grid: GridSpec, label: str, folder: str) -> dict[str, Any]:
     entry = {**load_entry(hyperparams_path(grid, algo), grid.env, grid.setting), **overrides}
     if grid.n_timesteps is not None:
         entry["n_timesteps"] = int(grid.n_timesteps)
+    entry = resolve_entry(entry)  # e.g. exploration_steps -> exploration_fraction of this budget
     callbacks = entry.get("callback", [])
     callbacks = [callbacks] if isinstance(callbacks, (str, dict)) else list(callbacks)
     callbacks.append({"sb3_tedqn.callbacks.QDiagnosticCallback": {"eval_freq": grid.q_eval_freq, "log_path": folder}})

@@ -23,6 +23,8 @@ ZOO_KEYS = frozenset(
     {"n_timesteps", "n_envs", "policy", "env_kwargs", "monitor_kwargs", "frame_stack", "env_wrapper",
      "vec_env_wrapper", "callback", "normalize", "normalize_kwargs"}
 )  # fmt: skip
+# Keys of this package, turned into zoo / SB3 arguments by ``resolve_entry`` before rl_zoo3 reads the entry
+PACKAGE_KEYS = frozenset({"exploration_steps"})
 # TEDQN arguments a YAML entry must not set (the zoo sets them itself)
 _NOT_FROM_YAML = frozenset({"policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
 
@@ -58,6 +60,18 @@ def load_entry(path: Path | str, env_id: str, setting: str | None = None) -> dic
     return dict(entries[name])
 
 
+def resolve_entry(entry: dict[str, Any], n_timesteps: int | None = None) -> dict[str, Any]:
+    """
+    The entry as rl_zoo3 takes it: ``exploration_steps`` (ε's decay in env steps, as the paper gives it) becomes
+    ``exploration_fraction`` = steps / the run's budget (``n_timesteps``, or the entry's own when None or <= 0).
+    """
+    entry = dict(entry)
+    if "exploration_steps" in entry:
+        budget = n_timesteps if n_timesteps is not None and n_timesteps > 0 else entry["n_timesteps"]
+        entry["exploration_fraction"] = min(1.0, float(entry.pop("exploration_steps")) / float(budget))
+    return entry
+
+
 def _is_number(value: Any) -> bool:
     return (
         isinstance(value, (int, float))
@@ -84,7 +98,13 @@ def validate_hyperparams(path: Path | str, algo_class: type[Any], env_id: str, s
             parameters.pop(fixed, None)
     else:
         parameters = dict(signature.parameters)
-    accepted = (set(parameters) - _NOT_FROM_YAML) | ZOO_KEYS
+    accepted = (set(parameters) - _NOT_FROM_YAML) | ZOO_KEYS | PACKAGE_KEYS
+    if "exploration_steps" in entry:
+        steps = entry["exploration_steps"]
+        if "exploration_fraction" in entry:
+            raise HyperparameterError(f"{where}: set exploration_steps or exploration_fraction, not both")
+        if not _is_number(steps) or steps <= 0:
+            raise HyperparameterError(f"{where}, key 'exploration_steps': expected a positive number, got {steps!r}")
     for key, value in entry.items():
         if key not in accepted:
             close = difflib.get_close_matches(key, accepted, n=1)
