@@ -241,6 +241,9 @@ class TEDQN(SB3DQN):
         self._last_step: tuple[Any, ...] | None = None
         self._one = th.ones(1, device=self.device)
         self._compiled_step: tuple[Any, Any] | None = None
+        # what the mix needs, decided once (read at every gradient step)
+        self._need_online_next = not NEEDS_ONLINE_NEXT.isdisjoint(self.target_mix)
+        self._need_next_actions = self.needs_next_actions
 
     def _on_step(self) -> None:
         super()._on_step()
@@ -285,12 +288,11 @@ class TEDQN(SB3DQN):
         self, replay_data: Any, discounts: th.Tensor | float, weights: th.Tensor, exploration_rate: th.Tensor | float
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, dict[str, th.Tensor], th.Tensor]:
         """The blended target and DQN's Huber loss of one batch (compiled as one function with compile_train_step)."""
-        need_next_actions = self.needs_next_actions
+        need_next_actions = self._need_next_actions
         with th.no_grad():
             # every snapshot at s' (with K = 1, the target network itself, as in DQN)
             member_q = self.policy.target_ensemble(replay_data.next_observations)  # [K, batch, n_actions]
-            need_online_next = not NEEDS_ONLINE_NEXT.isdisjoint(self.target_mix)
-            online_next_q = self._online_next_q_values(replay_data.next_observations) if need_online_next else None
+            online_next_q = self._online_next_q_values(replay_data.next_observations) if self._need_online_next else None
             target_q, values = blended_target(
                 replay_data.rewards,
                 replay_data.dones,
@@ -409,6 +411,8 @@ class TEDQN(SB3DQN):
             "_last_step",
             "_one",
             "_compiled_step",
+            "_need_online_next",
+            "_need_next_actions",
         ]
 
     # Checkpoints that resume exactly (see sb3_tedqn.checkpoint)
