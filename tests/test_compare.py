@@ -223,3 +223,20 @@ def test_interval_estimates_with_variant_labels():
     assert result["probability_of_improvement"]["dqn"]["point"] == 1.0  # every TEDQN score beats every DQN score
     # P(X > Y) by counting pairs, written out: (3 > 1, 3 > 2, 3 = 3 counts 1/2, 4 > all, 5 > all) / 9
     assert abs(result["probability_of_improvement"]["tedqn@target_mix={dqn: 0.5, ddqn: 0.5}"]["point"] - 8.5 / 9) < 1e-9
+
+
+def test_q_summary_gap_over_the_run():
+    """The overestimation over a run: each seed's mean of predicted − actual over all diagnostics."""
+    from sb3_tedqn.compare.report import q_summary
+
+    def run(predicted, actual):
+        n = len(predicted)
+        return {"q": {"timesteps": list(range(n)), "heldout_q": [10.0] * n, "predicted_q": predicted,
+                      "discounted_return": actual}}  # fmt: skip
+
+    runs = {"dqn": [run([5.0, 9.0, 4.0], [1.0, 2.0, 3.0]), run([0.0, 0.0], [2.0, 4.0])], "tedqn": [{"no": "q"}]}
+    summary = q_summary(runs)
+    assert set(summary) == {"dqn"}  # a run without diagnostics contributes nothing
+    # seed 0: (4 + 7 + 1) / 3 = 4; seed 1: (-2 - 4) / 2 = -3
+    assert summary["dqn"]["gap_over_run"] == [4.0, -3.0]
+    assert summary["dqn"]["predicted_q"] == [4.0, 0.0] and summary["dqn"]["discounted_return"] == [3.0, 4.0]

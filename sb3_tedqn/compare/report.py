@@ -88,14 +88,18 @@ def summarise(env: str, runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]
 
 
 def q_summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
-    """Per algorithm, at the last diagnostic: held-out max Q and predicted vs actual discounted return, per seed."""
+    """Per algorithm and seed: held-out max Q and predicted vs actual discounted return at the last diagnostic, and
+    the predicted − actual gap averaged over all of the run's diagnostics (overestimation during training)."""
     summary: dict[str, Any] = {}
     for algo, seeds in runs.items():
-        last = [r["q"] for r in seeds if "q" in r and len(r["q"]["timesteps"])]
-        if last:
+        histories = [r["q"] for r in seeds if "q" in r and len(r["q"]["timesteps"])]
+        if histories:
             summary[algo] = {
-                key: [float(q[key][-1]) for q in last] for key in ("heldout_q", "predicted_q", "discounted_return")
+                key: [float(q[key][-1]) for q in histories] for key in ("heldout_q", "predicted_q", "discounted_return")
             }
+            summary[algo]["gap_over_run"] = [
+                float(np.mean(np.subtract(q["predicted_q"], q["discounted_return"]))) for q in histories
+            ]
     return summary
 
 
@@ -121,6 +125,10 @@ def interval_estimates(table: dict[str, Any], reps: int = 2000, seed: int = 0) -
                 for i, a in enumerate(others)
             }
     return result
+
+
+def _median_range(values: np.ndarray) -> str:
+    return f"{np.median(values):.1f} [{values.min():.1f}, {values.max():.1f}]"
 
 
 def _fmt(stat: dict[str, float] | None, digits: int = 1) -> str:
@@ -160,14 +168,16 @@ def render_markdown(
     if q:
         lines += ["Value estimates at the last diagnostic, per seed (held-out max Q; on greedy episodes, predicted max Q "
                   "and the discounted return actually obtained from the same states):", "",
-                  "| algorithm | held-out max Q: median [min, max] | predicted Q − actual return: median [min, max] |",
-                  "|---|---|---|"]  # fmt: skip
+                  "| algorithm | held-out max Q: median [min, max] | predicted Q − actual return: median [min, max] "
+                  "| predicted − actual, mean over the run: median [min, max] |",
+                  "|---|---|---|---|"]  # fmt: skip
         for algo, values in q.items():
             held = np.asarray(values["heldout_q"])
             gap = np.asarray(values["predicted_q"]) - np.asarray(values["discounted_return"])
-            lines.append(f"| {algo} | {np.median(held):.1f} [{held.min():.1f}, {held.max():.1f}] | "
-                         f"{np.median(gap):.1f} [{gap.min():.1f}, {gap.max():.1f}] |")  # fmt: skip
-        lines.append("")
+            run_gap = np.asarray(values["gap_over_run"])
+            lines.append(f"| {algo} | {_median_range(held)} | {_median_range(gap)} | {_median_range(run_gap)} |")
+        lines += ["", "Mean over the run: each seed's predicted − actual gap averaged over all its diagnostics "
+                  "(one every q_eval_freq steps), then the median and range over seeds.", ""]  # fmt: skip
     lines += [f"![{Path(f).stem}]({Path(f).name})" for f in figures]
     return "\n".join(lines) + "\n"
 
