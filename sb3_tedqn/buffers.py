@@ -14,14 +14,26 @@ when that transition really continues the same trajectory. A row's next action s
 
 Unknown next actions are stored as a valid action index (so that ``0 * Q`` never meets a NaN); the Sarsa
 estimator uses its fallback there (see ``sb3_tedqn.targets.bootstrap_values``).
+
+n-step returns (``NStepNextActionReplayBuffer``): SB3's n-step window of a row ends at the first termination,
+time-limit truncation or the newest row, and bootstraps from that last row's next observation s_{t+m}; the next
+action returned is the one taken at s_{t+m}, i.e. the next action of the window's last row, under the same
+rules as above. It is therefore known only where the window runs its full n steps along one trajectory; where
+the window ends early at a truncation or at the newest row, the Sarsa fallback applies, and at a termination
+the bootstrap is masked. A broken chain ends the window as well: its row is stored as a time-limit truncation
+(it is not terminal, and the trajectory really was cut there), so SB3's n-step code stops the return at it.
+
+HER (``NextActionHerReplayBuffer``): a relabelled (virtual) transition keeps the action that was taken next in
+the stored trajectory: relabelling changes the goal, not the sequence of actions.
 """
 
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import TensorDict
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
 
@@ -168,3 +180,79 @@ class DictNextActionReplayBuffer(_NextActionMixin, DictReplayBuffer):
             next_actions=next_actions,
             next_action_valid=valid,
         )
+
+
+class NStepNextActionReplayBuffer(_NextActionMixin, NStepReplayBuffer):
+    """
+    SB3's ``NStepReplayBuffer`` (n-step returns computed at sampling time) that also returns the action taken at
+    the state the return bootstraps from (see the module docstring). The n-step fields are SB3's own, computed by
+    SB3's code with the same random draws.
+    """
+
+    def _link(self, obs: np.ndarray, action: np.ndarray) -> None:
+        prev = (self.pos - 1) % self.buffer_size
+        if prev != self.pos and self._awaiting.any():
+            # a row that awaited its successor and does not get it: the trajectory was cut there
+            self.timeouts[prev, self._awaiting & ~self._continues(obs, prev)] = 1.0
+        super()._link(obs, action)
+
+    def break_chain(self) -> None:
+        prev = (self.pos - 1) % self.buffer_size
+        self.timeouts[prev, self._awaiting] = 1.0
+        super().break_chain()
+
+    def _continues(self, obs: np.ndarray, prev: int) -> np.ndarray:
+        return _same_rows(self.next_observations[prev], obs, self.n_envs)
+
+    def _window_ends(self, batch_inds: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
+        """The last row of each sample's n-step window: the first row whose next action is unknown, else row n - 1."""
+        indices = (batch_inds[:, None] + np.arange(self.n_steps)) % self.buffer_size  # [batch, n_steps]
+        ends = ~self.next_action_valid[indices, env_indices[:, None]]
+        offset = np.where(ends.any(axis=1), ends.argmax(axis=1), self.n_steps - 1)
+        return (batch_inds + offset) % self.buffer_size
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> NextActionReplayBufferSamples:  # type: ignore[override]
+        # SB3's n-step sampling draws the env indices first; draw them here the same way, then let it draw them again
+        rng_state = np.random.get_state()
+        env_indices = np.random.randint(0, self.n_envs, size=batch_inds.shape)
+        np.random.set_state(rng_state)
+        samples = super()._get_samples(batch_inds, env)
+        next_actions, valid = self._next_action_fields(self._window_ends(batch_inds, env_indices), env_indices)
+        return NextActionReplayBufferSamples(*samples, next_actions=next_actions, next_action_valid=valid)
+
+
+class NextActionHerReplayBuffer(_NextActionMixin, HerReplayBuffer):
+    """
+    SB3's ``HerReplayBuffer`` that also returns the next actions: a relabelled transition keeps the action taken
+    next in its stored trajectory. Goals are sampled and rewards recomputed by SB3's own code.
+    """
+
+    _sampled: list[tuple[np.ndarray, np.ndarray]]
+
+    def _continues(self, obs: dict[str, np.ndarray], prev: int) -> np.ndarray:  # type: ignore[override]
+        return DictNextActionReplayBuffer._continues(self, obs, prev)  # type: ignore[arg-type]
+
+    def _get_real_samples(self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None) -> Any:
+        self._sampled.append((batch_indices, env_indices))
+        return super()._get_real_samples(batch_indices, env_indices, env)
+
+    def _get_virtual_samples(
+        self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
+    ) -> Any:
+        self._sampled.append((batch_indices, env_indices))
+        return super()._get_virtual_samples(batch_indices, env_indices, env)
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictNextActionReplayBufferSamples:  # type: ignore[override]
+        self._sampled = []
+        samples = super().sample(batch_size, env)  # real samples first, then the virtual ones, concatenated
+        rows = np.concatenate([rows for rows, _ in self._sampled])
+        envs = np.concatenate([envs for _, envs in self._sampled])
+        next_actions, valid = self._next_action_fields(rows, envs)
+        return DictNextActionReplayBufferSamples(
+            *samples[:5], discounts=None, next_actions=next_actions, next_action_valid=valid
+        )
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        state.pop("_sampled", None)
+        return state

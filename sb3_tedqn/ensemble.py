@@ -57,9 +57,13 @@ class TargetEnsemble(nn.Module):
             self._names.append(name)
             if n_members > 1:  # with one member, the template itself is the ensemble: no copy is kept
                 self.register_buffer(self._key(name), tensor.detach().unsqueeze(0).repeat_interleave(n_members, dim=0).clone())
-        # Ring state: the slot of the newest member and how many members are held
+        # Ring state: the slot of the newest member and how many members are held. Kept as Python ints (read at
+        # every gradient step) and mirrored in two int64 buffers, so that the state dict carries it as tensors.
         self.newest = 0
         self.n_present = 1
+        if n_members > 1:
+            self.register_buffer("ring_newest", th.zeros((), dtype=th.int64))
+            self.register_buffer("ring_n_present", th.ones((), dtype=th.int64))
         self._mlp = _mlp_layers(template)
         # per layer of a batchable MLP: its elementwise module, or the keys of its stacked weight and bias
         self._mlp_plan: list[tuple[str, str | None] | nn.Module] | None = None
@@ -106,8 +110,13 @@ class TargetEnsemble(nn.Module):
         current = dict([*source.named_parameters(), *source.named_buffers()])
         for name, tensor in self.stacked().items():
             tensor[slot].copy_(current[name])
-        self.newest = slot
-        self.n_present = min(self.n_present + 1, self.n_members)
+        self._set_ring(slot, min(self.n_present + 1, self.n_members))
+
+    def _set_ring(self, newest: int, n_present: int) -> None:
+        self.newest, self.n_present = newest, n_present
+        if self.n_members > 1:
+            self.ring_newest.fill_(newest)
+            self.ring_n_present.fill_(n_present)
 
     def weights(self, decay: float) -> th.Tensor:
         """[K] recency weights per ring slot: λ^(age) normalised over the members present, 0 for empty slots."""
@@ -162,12 +171,37 @@ class TargetEnsemble(nn.Module):
                 hidden = th.bmm(hidden, weight)
         return hidden
 
-    def get_extra_state(self) -> dict[str, int]:
-        return {"newest": self.newest, "n_present": self.n_present, "n_members": self.n_members}
+    def state_from_target(self, policy_state: dict[str, Any], prefix: str) -> dict[str, Any]:
+        """
+        A policy state dict without any ensemble entry (saved by SB3's DQN) -> the same with the ensemble entries
+        a new ensemble would have: every slot a copy of ``q_net_target``, one member held. Other state dicts are
+        returned as they are.
+        """
+        if self.n_members == 1 or any(key.startswith(prefix) for key in policy_state):
+            return policy_state
+        state = dict(policy_state)
+        for name in self._names:
+            target = state.get("q_net_target." + name)
+            if target is None:  # not a DQN policy's state dict: leave the mismatch to load_state_dict
+                return policy_state
+            state[prefix + self._key(name)] = target.detach().unsqueeze(0).repeat_interleave(self.n_members, dim=0).clone()
+        state[prefix + "ring_newest"] = th.zeros((), dtype=th.int64)
+        state[prefix + "ring_n_present"] = th.ones((), dtype=th.int64)
+        return state
 
-    def set_extra_state(self, state: dict[str, int]) -> None:
-        if state["n_members"] != self.n_members:
-            raise ValueError(f"Saved ensemble has {state['n_members']} members, this one {self.n_members}")
-        self.newest = int(state["newest"])
-        self.n_present = int(state["n_present"])
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
+        # Files written before the ring state became buffers hold it as a dict under "_extra_state"
+        legacy = state_dict.pop(prefix + "_extra_state", None)
+        if legacy is not None:
+            if legacy["n_members"] != self.n_members:
+                raise ValueError(f"Saved ensemble has {legacy['n_members']} members, this one {self.n_members}")
+            if self.n_members > 1:
+                state_dict[prefix + "ring_newest"] = th.tensor(int(legacy["newest"]), dtype=th.int64)
+                state_dict[prefix + "ring_n_present"] = th.tensor(int(legacy["n_present"]), dtype=th.int64)
+        super()._load_from_state_dict(state_dict, prefix, *args)
+        if self.n_members > 1:
+            newest, n_present = int(self.ring_newest), int(self.ring_n_present)
+            if not (0 <= newest < self.n_members and 1 <= n_present <= self.n_members):
+                raise ValueError(f"Invalid ring state for {self.n_members} members: newest={newest}, n_present={n_present}")
+            self.newest, self.n_present = newest, n_present
         self._weights_cache.clear()

@@ -1,6 +1,7 @@
 """TEDQN (Chen et al. 2018): DQN with a temporal ensemble of K target snapshots and a blend of target estimators."""
 
 import math
+import warnings
 from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
 
@@ -8,16 +9,25 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DQN as SB3DQN
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, Schedule, TrainFreq
 from stable_baselines3.common.utils import FloatSchedule
 from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.dqn import policies as sb3_policies
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_tedqn.buffers import DictNextActionReplayBuffer, NextActionReplayBuffer, _NextActionMixin
+from sb3_tedqn.buffers import (
+    DictNextActionReplayBuffer,
+    NextActionHerReplayBuffer,
+    NextActionReplayBuffer,
+    NStepNextActionReplayBuffer,
+    _NextActionMixin,
+)
 from sb3_tedqn.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, TEDQNPolicy
 from sb3_tedqn.targets import ESTIMATORS, NEEDS_NEXT_ACTION, NEEDS_ONLINE_NEXT, blended_target, td_target, temporal_ensemble
 
@@ -34,6 +44,30 @@ _MODE_DEPENDENT = (
     nn.modules.instancenorm._InstanceNorm,
     nn.RReLU,
 )
+
+
+#: SB3's replay buffers -> the subclass of each that also records the next actions (for the sarsa estimator)
+NEXT_ACTION_BUFFERS: dict[type[ReplayBuffer], type[ReplayBuffer]] = {
+    ReplayBuffer: NextActionReplayBuffer,
+    DictReplayBuffer: DictNextActionReplayBuffer,
+    NStepReplayBuffer: NStepNextActionReplayBuffer,
+    HerReplayBuffer: NextActionHerReplayBuffer,
+}
+
+#: SB3's DQN policies -> this package's (the same networks plus the target ensemble): models saved by SB3's DQN
+#: load into every sb3_tedqn class
+SB3_POLICIES: dict[type[BasePolicy], type[TEDQNPolicy]] = {
+    sb3_policies.DQNPolicy: MlpPolicy,
+    sb3_policies.CnnPolicy: CnnPolicy,
+    sb3_policies.MultiInputPolicy: MultiInputPolicy,
+}
+
+
+class UnsupportedSpaceError(ValueError, AssertionError):
+    """
+    A space this algorithm cannot handle. A ``ValueError`` with a message that names the argument, and also an
+    ``AssertionError``, the exception SB3 raises there, so that code written for SB3's DQN catches it.
+    """
 
 
 def check_n_targets(n_targets: Any) -> int:
@@ -184,7 +218,7 @@ class TEDQN(SB3DQN):
         except AssertionError as error:  # SB3 asserts the action space; say which argument and what is accepted
             if "as action spaces" not in str(error):
                 raise
-            raise ValueError(
+            raise UnsupportedSpaceError(
                 f"`env`: {type(self).__name__} needs a Discrete action space (one Q-value per action); {error}"
             ) from error
         if _init_setup_model:
@@ -203,37 +237,57 @@ class TEDQN(SB3DQN):
                     "it was saved by another sb3_tedqn class; load it with that class (or with TEDQN)."
                 )
 
-    def _choose_replay_buffer(self) -> None:
+    def _choose_replay_buffer(self) -> bool:
+        """
+        With sarsa in the mix, the buffer that records next actions: SB3's choice (plain, Dict, n-step, or the
+        user's SB3 buffer class, HER included) replaced by its next-action subclass. Returns whether n-step
+        returns were set up here (SB3 would otherwise warn that a custom buffer class ignores ``n_steps``).
+        """
         if not self.needs_next_actions:
-            return
-        if self.n_steps > 1 and self.replay_buffer_class is None:
-            raise ValueError("The sarsa estimator does not support n-step returns (`n_steps` > 1): set n_steps=1.")
-        if self.replay_buffer_class is None:
-            dict_obs = isinstance(self.observation_space, spaces.Dict)
-            self.replay_buffer_class = DictNextActionReplayBuffer if dict_obs else NextActionReplayBuffer
-        elif not issubclass(self.replay_buffer_class, _NextActionMixin):
+            return False
+        chosen, n_step_setup = self.replay_buffer_class, False
+        if chosen is None:
+            if isinstance(self.observation_space, spaces.Dict):
+                if self.n_steps > 1:
+                    raise UnsupportedSpaceError("N-step returns are not supported for Dict observation spaces yet.")
+                chosen = DictReplayBuffer
+            elif self.n_steps > 1:
+                chosen, n_step_setup = NStepReplayBuffer, True
+                self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "n_steps": self.n_steps, "gamma": self.gamma}
+            else:
+                chosen = ReplayBuffer
+        if chosen in NEXT_ACTION_BUFFERS:
+            chosen = NEXT_ACTION_BUFFERS[chosen]
+        elif not issubclass(chosen, _NextActionMixin):
             raise ValueError(
                 f"`target_mix` uses sarsa, which needs the next action of each transition, but "
-                f"`replay_buffer_class={self.replay_buffer_class.__name__}` cannot give it. Use "
-                "sb3_tedqn.buffers.NextActionReplayBuffer / DictNextActionReplayBuffer (or leave it None), "
-                "or a target_mix without sarsa."
+                f"`replay_buffer_class={chosen.__name__}` cannot give it. Use one of SB3's ReplayBuffer, "
+                "DictReplayBuffer, NStepReplayBuffer, HerReplayBuffer (replaced by their sb3_tedqn.buffers "
+                "counterparts), leave it None, or use a target_mix without sarsa."
             )
+        self.replay_buffer_class = chosen
+        # (a model loaded from a file: its n-step buffer was set up here when it was created)
+        return n_step_setup or (issubclass(chosen, NStepNextActionReplayBuffer) and "n_steps" in self.replay_buffer_kwargs)
 
     def _setup_model(self) -> None:
         self._check_fixed_arguments()
+        # SB3's own DQN policies (given by name of class, or found in a file saved by stable_baselines3.DQN)
+        self.policy_class = SB3_POLICIES.get(self.policy_class, self.policy_class)  # type: ignore[arg-type]
         if isinstance(self.policy_class, type) and not issubclass(self.policy_class, TEDQNPolicy):
             raise ValueError(
-                f"{type(self).__name__} needs a TEDQNPolicy (MlpPolicy, CnnPolicy, MultiInputPolicy of sb3_tedqn), "
-                f"got {self.policy_class.__name__}. A model saved by stable_baselines3.DQN loads with "
-                "stable_baselines3.DQN.load, not with an sb3_tedqn class."
+                f"{type(self).__name__} needs a TEDQNPolicy (MlpPolicy, CnnPolicy, MultiInputPolicy of sb3_tedqn, "
+                f"or SB3's DQN policies, which are mapped to them), got {self.policy_class.__name__}."
             )
-        self._choose_replay_buffer()
+        n_step_setup = self._choose_replay_buffer()
         user_policy_kwargs = self.policy_kwargs
         # n_targets reaches the policy without being saved in policy_kwargs: so that a TEDQN file loaded into
         # stable_baselines3.DQN fails with TEDQNPolicy's clear message instead of training a plain DQN
         self.policy_kwargs = {**user_policy_kwargs, "n_targets": self.n_targets}
         try:
-            super()._setup_model()
+            with warnings.catch_warnings():
+                if n_step_setup:  # n-step returns were set up here, in the next-action buffer
+                    warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
+                super()._setup_model()
         finally:
             self.policy_kwargs = user_policy_kwargs
         self.target_decay_schedule = FloatSchedule(self.target_decay)
@@ -402,6 +456,23 @@ class TEDQN(SB3DQN):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    def set_parameters(
+        self,
+        load_path_or_dict: str | dict[str, dict],
+        exact_match: bool = True,
+        device: th.device | str = "auto",
+    ) -> None:
+        """
+        SB3's ``set_parameters``. Parameters saved by ``stable_baselines3.DQN`` (no target ensemble in the policy)
+        load too: with K > 1 the ensemble starts from their target network, as a new model's starts from its own.
+        """
+        if not isinstance(load_path_or_dict, dict):
+            _, load_path_or_dict, _ = load_from_zip_file(load_path_or_dict, device=device, load_data=False)
+        params = dict(load_path_or_dict)
+        if "policy" in params:
+            params["policy"] = self.policy.target_ensemble.state_from_target(params["policy"], prefix="target_ensemble.")
+        super().set_parameters(params, exact_match=exact_match, device=device)
 
     def _excluded_save_params(self) -> list[str]:
         return [

@@ -29,7 +29,7 @@ def test_save_load_keeps_ensemble(tmp_path, name):
     ours, theirs = model.policy.target_ensemble, loaded.policy.target_ensemble
     assert (theirs.newest, theirs.n_present, theirs.n_members) == (ours.newest, ours.n_present, ours.n_members)
     for key, value in model.policy.state_dict().items():
-        assert th.equal(value, loaded.policy.state_dict()[key]) if isinstance(value, th.Tensor) else True, key
+        assert th.equal(value, loaded.policy.state_dict()[key]), key
     assert loaded.target_mix == model.target_mix and loaded.n_targets == model.n_targets
     obs = th.rand(7, 4)
     assert th.equal(ours(obs), theirs(obs))
@@ -43,12 +43,6 @@ def test_load_on_another_device(tmp_path):
     assert next(iter(loaded.policy.target_ensemble.stacked().values())).device.type == "cuda"
     loaded.set_env(make_vec_env("CartPole-v1"))
     loaded.learn(300)
-
-
-def test_sb3_dqn_file_into_tedqn_fails(tmp_path):
-    SB3DQN("MlpPolicy", "CartPole-v1").save(tmp_path / "sb3.zip")
-    with pytest.raises(ValueError, match=r"stable_baselines3\.DQN\.load"):
-        TEDQN.load(tmp_path / "sb3.zip")
 
 
 def test_tedqn_file_into_sb3_dqn_fails(tmp_path):
