@@ -57,13 +57,12 @@ class TargetEnsemble(nn.Module):
             self._names.append(name)
             if n_members > 1:  # with one member, the template itself is the ensemble: no copy is kept
                 self.register_buffer(self._key(name), tensor.detach().unsqueeze(0).repeat_interleave(n_members, dim=0).clone())
-        # Ring state: the slot of the newest member and how many members are held. Kept as Python ints (read at
-        # every gradient step) and mirrored in two int64 buffers, so that the state dict carries it as tensors.
-        self.newest = 0
-        self.n_present = 1
+        # The order of the members: the slots held, newest first. Kept as a Python list (read at every gradient
+        # step) and mirrored in the buffer ``member_ages`` (the age of each slot, 0 the newest, -1 empty), so that
+        # the state dict carries it as a float tensor, as any other network state.
+        self._order = [0]
         if n_members > 1:
-            self.register_buffer("ring_newest", th.zeros((), dtype=th.int64))
-            self.register_buffer("ring_n_present", th.ones((), dtype=th.int64))
+            self.register_buffer("member_ages", self._ages_tensor(self._order))
         self._mlp = _mlp_layers(template)
         # per layer of a batchable MLP: its elementwise module, or the keys of its stacked weight and bias
         self._mlp_plan: list[tuple[str, str | None] | nn.Module] | None = None
@@ -96,9 +95,25 @@ class TargetEnsemble(nn.Module):
         """The parameters and buffers of one slot, as views."""
         return {name: tensor[slot] for name, tensor in self.stacked().items()}
 
+    @property
+    def newest(self) -> int:
+        """The slot of the newest member."""
+        return self._order[0]
+
+    @property
+    def n_present(self) -> int:
+        """How many members are held (grows from 1 to ``n_members``)."""
+        return len(self._order)
+
     def ages(self) -> list[int]:
         """The slots ordered from newest (i = 1) to oldest present member."""
-        return [(self.newest - age) % self.n_members for age in range(self.n_present)]
+        return list(self._order)
+
+    def _ages_tensor(self, order: list[int]) -> th.Tensor:
+        ages = th.full((self.n_members,), -1.0)
+        for age, slot in enumerate(order):
+            ages[slot] = float(age)
+        return ages
 
     @th.no_grad()
     def push(self, source: nn.Module) -> None:
@@ -106,22 +121,23 @@ class TargetEnsemble(nn.Module):
         if self.n_members == 1:
             assert source is self.template, "with one member, the ensemble is the template network itself"
             return
-        slot = (self.newest + 1) % self.n_members
+        # the first empty slot while the ensemble grows, then the oldest member's (a ring, from slot 0 on)
+        empty = [slot for slot in range(self.n_members) if slot not in self._order]
+        slot = empty[0] if empty else self._order[-1]
         current = dict([*source.named_parameters(), *source.named_buffers()])
         for name, tensor in self.stacked().items():
             tensor[slot].copy_(current[name])
-        self._set_ring(slot, min(self.n_present + 1, self.n_members))
+        self._set_order([slot, *[held for held in self._order if held != slot]][: self.n_members])
 
-    def _set_ring(self, newest: int, n_present: int) -> None:
-        self.newest, self.n_present = newest, n_present
+    def _set_order(self, order: list[int]) -> None:
+        self._order = order
         if self.n_members > 1:
-            self.ring_newest.fill_(newest)
-            self.ring_n_present.fill_(n_present)
+            self.member_ages.copy_(self._ages_tensor(order))
 
     def weights(self, decay: float) -> th.Tensor:
         """[K] recency weights per ring slot: λ^(age) normalised over the members present, 0 for empty slots."""
         first = next(iter(self.stacked().values()))
-        key = (float(decay), self.newest, self.n_present, str(first.device))
+        key = (float(decay), tuple(self._order), str(first.device))
         cached = self._weights_cache.get(key)
         if cached is None:
             per_age = recency_weights(decay, self.n_present)
@@ -185,8 +201,7 @@ class TargetEnsemble(nn.Module):
             if target is None:  # not a DQN policy's state dict: leave the mismatch to load_state_dict
                 return policy_state
             state[prefix + self._key(name)] = target.detach().unsqueeze(0).repeat_interleave(self.n_members, dim=0).clone()
-        state[prefix + "ring_newest"] = th.zeros((), dtype=th.int64)
-        state[prefix + "ring_n_present"] = th.ones((), dtype=th.int64)
+        state[prefix + "member_ages"] = self._ages_tensor([0])
         return state
 
     def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
@@ -196,12 +211,14 @@ class TargetEnsemble(nn.Module):
             if legacy["n_members"] != self.n_members:
                 raise ValueError(f"Saved ensemble has {legacy['n_members']} members, this one {self.n_members}")
             if self.n_members > 1:
-                state_dict[prefix + "ring_newest"] = th.tensor(int(legacy["newest"]), dtype=th.int64)
-                state_dict[prefix + "ring_n_present"] = th.tensor(int(legacy["n_present"]), dtype=th.int64)
+                newest, n_members = int(legacy["newest"]), self.n_members
+                order = [(newest - age) % n_members for age in range(int(legacy["n_present"]))]
+                state_dict[prefix + "member_ages"] = self._ages_tensor(order)
         super()._load_from_state_dict(state_dict, prefix, *args)
         if self.n_members > 1:
-            newest, n_present = int(self.ring_newest), int(self.ring_n_present)
-            if not (0 <= newest < self.n_members and 1 <= n_present <= self.n_members):
-                raise ValueError(f"Invalid ring state for {self.n_members} members: newest={newest}, n_present={n_present}")
-            self.newest, self.n_present = newest, n_present
+            ages = self.member_ages.tolist()
+            held = sorted((age, slot) for slot, age in enumerate(ages) if age >= 0)
+            if not held:
+                raise ValueError(f"`member_ages` holds no member: {ages}")
+            self._order = [slot for _, slot in held]
         self._weights_cache.clear()

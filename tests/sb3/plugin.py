@@ -30,6 +30,13 @@ EXCLUDED: dict[str, tuple[frozenset[str], str]] = {
         frozenset({"DDQN", "DSN", "EDQN", "ADQN", "TEDQN"}),
         "reads the tensorboard folder DQN_1 by name: each class names its runs after itself (TEDQN_1, DDQN_1, ...)",
     ),
+    "tests/test_her.py::test_performance_her": (
+        frozenset({"DDQN", "DSN", "EDQN", "TEDQN"}),
+        "a learning-speed threshold (success > 0.9 after 1,500 steps) met by DQN's own trajectory at seed 0, not by "
+        "DQN in general: over seeds 0-4 SB3's DQN meets it at 2 of 5 (mean success 0.67; DDQN 0.36, DSN 0.14, "
+        "EDQN 0.62, ADQN 0.70, TEDQN 0.76; python benchmarks/her_bitflip.py). That these classes train with HER "
+        "is checked by the other tests of test_her.py",
+    ),
 }
 
 _NAME = os.environ.get("SB3_TEDQN_CLASS", "TEDQN")

@@ -1,0 +1,22 @@
+"""
+SB3's own DQN tests, with every sb3_tedqn class in place of ``stable_baselines3.DQN`` (tests/sb3/run_sb3_tests.py;
+the exclusions and their reasons are in tests/sb3/plugin.py). SB3's test files come from its source
+distribution on the package index, for the installed SB3 version.
+"""
+
+import pytest
+
+from tests.sb3.run_sb3_tests import CLASSES, run_class, sb3_tests
+
+
+@pytest.fixture(scope="module")
+def sb3_source():
+    return sb3_tests()
+
+
+@pytest.mark.parametrize("name", CLASSES)
+def test_sb3_dqn_tests_pass(sb3_source, name):
+    result = run_class(name, sb3_source, ["-n", "2"])
+    lines = result.stdout.strip().splitlines()
+    assert result.returncode == 0, "\n".join(lines[-60:]) + result.stderr[-3000:]
+    assert " passed" in lines[-1] and " failed" not in lines[-1], lines[-1]
