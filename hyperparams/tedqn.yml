@@ -1,5 +1,5 @@
-# Hyperparameters of TEDQN (K = 3, λ = 1, the paper's three estimators with equal weight). The defaults are provisional until the
-# λ/β sweep of issue 6; override with -params n_targets:6 etc.
+# Hyperparameters of TEDQN (K = 3, λ = 1, the paper's three estimators with equal weight): the paper's method, which gives no
+# λ or β (docs/results.md has the λ/β sweep); override with -params n_targets:6 etc.
 # rl_zoo3 format. Every algorithm of this package shares the values of an env except the ensemble's own
 # arguments (n_targets, target_decay, target_mix), so runs compare like for like.
 # These files are code: rl_zoo3 evaluates policy_kwargs strings. Only run files you trust.

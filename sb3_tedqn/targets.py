@@ -1,7 +1,7 @@
 """
 The target estimators of TEDQN and their blend: pure functions of tensors.
 
-Notation (../shared/paper/TEDQN.md): K target snapshots Q_1..Q_K (Q_1 newest), recency weights
+Notation (docs/method.md; Chen et al. 2018, section 3): K target snapshots Q_1..Q_K (Q_1 newest), recency weights
 w_i = λ^(i-1) / Σ_j λ^(j-1), the temporal ensemble Q_T = Σ_i w_i Q_i, and the blended one-step target
 
     y = Σ_k β_k · y_k,    y_k = r + γ (1 - done) · v_k(s')
