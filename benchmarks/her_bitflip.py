@@ -17,7 +17,8 @@ from stable_baselines3.her import HerReplayBuffer
 
 import sb3_tedqn
 
-ALGOS = {"sb3_dqn": sb3.DQN, **{name: getattr(sb3_tedqn, name.upper()) for name in ("dqn", "ddqn", "dsn", "edqn", "adqn", "tedqn")}}
+CLASSES = ("dqn", "ddqn", "dsn", "edqn", "adqn", "tedqn")
+ALGOS = {"sb3_dqn": sb3.DQN, **{name: getattr(sb3_tedqn, name.upper()) for name in CLASSES}}
 
 
 def success(algo, seed: int, n_bits: int = 10) -> float:

@@ -1,7 +1,7 @@
 """Run a small TEDQN vs DQN / DDQN / DSN grid on CartPole-v1 from Python and print its report.
 
-    python examples/compare_cartpole.py                    # 3 seeds x 15k steps x 4 algorithms, a few minutes
-    python examples/compare_cartpole.py --steps 2000 --seeds 1
+python examples/compare_cartpole.py                    # 3 seeds x 15k steps x 4 algorithms, a few minutes
+python examples/compare_cartpole.py --steps 2000 --seeds 1
 """
 
 import argparse

@@ -236,9 +236,7 @@ class NextActionHerReplayBuffer(_NextActionMixin, HerReplayBuffer):
         self._sampled.append((batch_indices, env_indices))
         return super()._get_real_samples(batch_indices, env_indices, env)
 
-    def _get_virtual_samples(
-        self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
-    ) -> Any:
+    def _get_virtual_samples(self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None) -> Any:
         self._sampled.append((batch_indices, env_indices))
         return super()._get_virtual_samples(batch_indices, env_indices, env)
 

@@ -4,6 +4,8 @@ The ``sb3-tedqn`` command (also ``python -m sb3_tedqn``).
     sb3-tedqn train --algo tedqn --env CartPole-v1 --seed 0 -tb runs/   rl_zoo3's train, this package registered
     sb3-tedqn enjoy --algo tedqn --env CartPole-v1 -f logs/             rl_zoo3's enjoy (replay / evaluate)
     sb3-tedqn tune  --algo tedqn --env CartPole-v1 --n-trials 20        rl_zoo3's train -optimize (optuna)
+    sb3-tedqn compare --env CartPole-v1 --algos dqn tedqn --seeds 5     an (algorithm x seed) grid and its report
+    sb3-tedqn report runs/CartPole-v1                                   re-render a grid's report, no training
 
 Every rl_zoo3 flag of those commands is accepted. Added here: ``--setting NAME`` picks the hyperparameter entry
 ``NAME/<env>`` (for example ``--setting paper``) instead of ``<env>``. Without ``-conf``, the hyperparameters
@@ -21,7 +23,7 @@ from collections.abc import Sequence
 import yaml
 
 from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, register, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import entry_name, resolve_entry
+from sb3_tedqn.zoo.hyperparams import entry_name, parse_zoo_params, resolve_entry
 
 
 def _pre_parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
@@ -31,6 +33,7 @@ def _pre_parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument("-conf", "--conf-file", default=None)
     parser.add_argument("--setting", default=None)
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1)
+    parser.add_argument("-params", "--hyperparams", nargs="+", default=[])
     known, _ = parser.parse_known_args(argv)
     rest = list(argv)
     if known.setting is not None:  # --setting is ours, not the zoo's
@@ -49,6 +52,9 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
     path = known.conf_file or str(hyperparams_file(known.algo))
     if path.endswith((".yml", ".yaml")):
         entry = validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting)
+        overrides = parse_zoo_params(known.hyperparams)
+        if overrides:  # rl_zoo3 applies them; check them here first, so that a bad value stops before training
+            validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting, overrides=overrides)
         resolved = resolve_entry(entry, known.n_timesteps)
         if known.setting or resolved != entry:  # rl_zoo3 looks entries up by env id: hand it a file with that one entry
             handle, path = tempfile.mkstemp(prefix=f"{known.algo}-{known.setting or 'entry'}-", suffix=".yml")

@@ -74,7 +74,7 @@ class TargetEnsemble(nn.Module):
                 for i, layer in enumerate(self._mlp)
             ]
         self._use_vmap = True
-        self._weights_cache: dict[tuple[float, int, int, str], th.Tensor] = {}
+        self._weights_cache: dict[tuple[float, tuple[int, ...], str], th.Tensor] = {}
 
     @staticmethod
     def _key(name: str) -> str:
@@ -132,7 +132,7 @@ class TargetEnsemble(nn.Module):
     def _set_order(self, order: list[int]) -> None:
         self._order = order
         if self.n_members > 1:
-            self.member_ages.copy_(self._ages_tensor(order))
+            cast(th.Tensor, self.member_ages).copy_(self._ages_tensor(order))
 
     def weights(self, decay: float) -> th.Tensor:
         """[K] recency weights per ring slot: λ^(age) normalised over the members present, 0 for empty slots."""
@@ -216,7 +216,7 @@ class TargetEnsemble(nn.Module):
                 state_dict[prefix + "member_ages"] = self._ages_tensor(order)
         super()._load_from_state_dict(state_dict, prefix, *args)
         if self.n_members > 1:
-            ages = self.member_ages.tolist()
+            ages = cast(th.Tensor, self.member_ages).tolist()
             held = sorted((age, slot) for slot, age in enumerate(ages) if age >= 0)
             if not held:
                 raise ValueError(f"`member_ages` holds no member: {ages}")

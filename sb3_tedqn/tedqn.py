@@ -13,7 +13,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_zip_file
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, Schedule, TrainFreq
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, Schedule, TensorDict, TrainFreq
 from stable_baselines3.common.utils import FloatSchedule
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.dqn import policies as sb3_policies
@@ -459,7 +459,7 @@ class TEDQN(SB3DQN):
 
     def set_parameters(
         self,
-        load_path_or_dict: str | dict[str, dict],
+        load_path_or_dict: str | TensorDict,
         exact_match: bool = True,
         device: th.device | str = "auto",
     ) -> None:
@@ -467,9 +467,10 @@ class TEDQN(SB3DQN):
         SB3's ``set_parameters``. Parameters saved by ``stable_baselines3.DQN`` (no target ensemble in the policy)
         load too: with K > 1 the ensemble starts from their target network, as a new model's starts from its own.
         """
-        if not isinstance(load_path_or_dict, dict):
-            _, load_path_or_dict, _ = load_from_zip_file(load_path_or_dict, device=device, load_data=False)
-        params = dict(load_path_or_dict)
+        if isinstance(load_path_or_dict, dict):
+            params: dict[str, Any] = dict(load_path_or_dict)
+        else:
+            _, params, _ = load_from_zip_file(load_path_or_dict, device=device, load_data=False)
         if "policy" in params:
             params["policy"] = self.policy.target_ensemble.state_from_target(params["policy"], prefix="target_ensemble.")
         super().set_parameters(params, exact_match=exact_match, device=device)

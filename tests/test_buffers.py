@@ -186,7 +186,7 @@ def n_step_reference(log, t, e, n):
     """
     total, ret = len(log), 0.0
     for k in range(n):
-        actions, rewards, terminated, truncated, next_obs, _ = log[t + k]
+        _, rewards, terminated, truncated, next_obs, _ = log[t + k]
         ret += GAMMA**k * rewards[e]
         newest = t + k == total - 1
         follows = not newest and log[t + k + 1][5][e]
@@ -308,7 +308,7 @@ def test_her_next_actions_match_brute_force(n_envs):
     expected, desired = {}, rng.integers(0, 2, (n_envs, n_bits))  # step id -> next action (None: unknown)
     ident = np.arange(n_envs)
     obs, previous = observation(ident, desired), [None] * n_envs
-    for t in range(120):
+    for _ in range(120):
         actions = rng.integers(0, n_bits, n_envs)
         ends = rng.random(n_envs) < 0.25
         truncated = ends & (rng.random(n_envs) < 0.5)
@@ -331,7 +331,8 @@ def test_her_next_actions_match_brute_force(n_envs):
     for i in range(512):
         step = int(samples.observations["t"][i, 0])
         row, e = divmod(step, n_envs)
-        relabelled += not np.array_equal(samples.observations["desired_goal"][i].numpy(), buffer.observations["desired_goal"][row, e])
+        stored_goal = buffer.observations["desired_goal"][row, e]
+        relabelled += not np.array_equal(samples.observations["desired_goal"][i].numpy(), stored_goal)
         action = expected[step]
         assert samples.next_action_valid[i, 0].item() == (action is not None), step
         if action is not None:

@@ -90,6 +90,31 @@ def test_clear_errors_before_training(tmp_path, args, message):
 
 
 @pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("train", "--algo", "tedqn", "-params", "n_targets:0"), "-params (on "),
+        (("train", "--algo", "tedqn", "-params", "n_targtes:3"), "unknown key 'n_targtes' for TEDQN; did you mean"),
+        (("compare", "--env", "CartPole-v1", "--algos", "tedqn@n_targets=0", "--out", "grid"), "variant 'tedqn@n_targets=0'"),
+        (("compare", "--env", "CartPole-v1", "--algos", "tedqn", "-params", "n_targets:0", "--out", "grid"),
+         "compare -params n_targets:0"),
+    ],
+)  # fmt: skip
+def test_bad_command_line_values_end_in_one_line(tmp_path, args, message):
+    """A bad -params value or variant gets the same one-line error as a bad YAML value: no traceback, no training."""
+    result = cli(*args, cwd=tmp_path, check=False)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert message in result.stderr and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "logs").exists() and not (tmp_path / "grid" / "runs").exists()
+
+
+def test_top_level_help_lists_every_subcommand(tmp_path):
+    result = cli("--help", cwd=tmp_path)
+    for command in ("train", "enjoy", "tune", "compare", "report"):
+        assert f"sb3-tedqn {command}" in result.stdout, command
+
+
+@pytest.mark.parametrize(
     ("change", "message"),
     [
         ({"learning_rat": 0.1}, "unknown key 'learning_rat' for TEDQN; did you mean 'learning_rate'?"),

@@ -23,7 +23,6 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
@@ -34,7 +33,7 @@ from typing import Any
 import yaml
 
 from sb3_tedqn.zoo import ZOO_ALGOS, hyperparams_file, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import load_entry, resolve_entry
+from sb3_tedqn.zoo.hyperparams import load_entry, parse_zoo_params, resolve_entry
 
 
 def _split_top_level(text: str) -> list[str]:
@@ -203,14 +202,16 @@ def check_grid(grid: GridSpec, out: Path) -> None:
     unknown = [label for label in grid.algos if parse_label(label)[0] not in ZOO_ALGOS]
     if unknown:
         raise ValueError(f"Unknown algorithm(s) {unknown}; known: {', '.join(ZOO_ALGOS)}")
+    params = parse_zoo_params(grid.params, source="compare -params")
     for label in grid.algos:
-        algo = parse_label(label)[0]
+        algo, variant = parse_label(label)
         path = hyperparams_path(grid, algo)
         validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting)
-        with tempfile.TemporaryDirectory() as tmp:  # the entry with the variant's values must be valid too
-            variant = Path(tmp) / f"{algo}.yml"
-            variant.write_text(yaml.safe_dump({grid.env: run_entry(grid, label, tmp)}))
-            validate_hyperparams(variant, ZOO_ALGOS[algo], grid.env)
+        # the entry with the variant's values, then with -params on top (as the run applies them), must be valid too
+        validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting, overrides=variant, source=f"variant {label!r}")
+        if params:
+            source = f"compare -params {' '.join(grid.params)}" + (f" with variant {label!r}" if variant else "")
+            validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting, overrides={**variant, **params}, source=source)
     spec_file = out / "grid.json"
     if spec_file.exists():
         saved = json.loads(spec_file.read_text())

@@ -10,6 +10,7 @@ and imports ``env_wrapper`` / ``callback`` classes by name. Only use files you t
 import difflib
 import inspect
 import math
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -60,6 +61,20 @@ def load_entry(path: Path | str, env_id: str, setting: str | None = None) -> dic
     return dict(entries[name])
 
 
+def parse_zoo_params(items: Sequence[str], source: str = "-params") -> dict[str, Any]:
+    """``["n_targets:6", "gamma:0.9"]`` -> ``{"n_targets": 6, "gamma": 0.9}``, as rl_zoo3's ``-params`` reads them."""
+    params: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition(":")
+        if not sep or not key:
+            raise HyperparameterError(f"{source}: expected key:value, got {item!r}")
+        try:
+            params[key] = eval(value)  # rl_zoo3's StoreDict evaluates the value the same way
+        except Exception as error:
+            raise HyperparameterError(f"{source}, key {key!r}: cannot read the value {value!r} ({error})") from error
+    return params
+
+
 def resolve_entry(entry: dict[str, Any], n_timesteps: int | None = None) -> dict[str, Any]:
     """
     The entry as rl_zoo3 takes it: ``exploration_steps`` (ε's decay in env steps, as the paper gives it) becomes
@@ -80,13 +95,25 @@ def _is_number(value: Any) -> bool:
     )
 
 
-def validate_hyperparams(path: Path | str, algo_class: type[Any], env_id: str, setting: str | None = None) -> dict[str, Any]:
+def validate_hyperparams(
+    path: Path | str,
+    algo_class: type[Any],
+    env_id: str,
+    setting: str | None = None,
+    overrides: dict[str, Any] | None = None,
+    source: str = "-params",
+) -> dict[str, Any]:
     """
     Check one entry before anything trains: every key is a zoo key or an argument of ``algo_class``, and the
-    values of TEDQN's own arguments (and the numeric DQN ones) are acceptable. Returns the entry.
+    values of TEDQN's own arguments (and the numeric DQN ones) are acceptable. ``overrides`` (from the command
+    line: ``-params``, or a variant ``algo@key=value``, named by ``source`` in errors) are checked on top of the
+    entry. Returns the entry with the overrides.
     """
-    entry = load_entry(path, env_id, setting)
-    where = f"{path}, entry {entry_name(env_id, setting)!r}"
+    file_entry = load_entry(path, env_id, setting)
+    overrides = overrides or {}
+    entry = {**file_entry, **overrides}
+    file_where = f"{path}, entry {entry_name(env_id, setting)!r}"
+    where = file_where if not overrides else f"{file_where} with {source}"
     if "n_timesteps" not in entry:
         raise HyperparameterError(f"{where}: missing key 'n_timesteps'")
     if not _is_number(entry["n_timesteps"]) or entry["n_timesteps"] <= 0:
@@ -106,6 +133,7 @@ def validate_hyperparams(path: Path | str, algo_class: type[Any], env_id: str, s
         if not _is_number(steps) or steps <= 0:
             raise HyperparameterError(f"{where}, key 'exploration_steps': expected a positive number, got {steps!r}")
     for key, value in entry.items():
+        where = f"{source} (on {file_where})" if key in overrides else file_where
         if key not in accepted:
             close = difflib.get_close_matches(key, accepted, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
