@@ -24,6 +24,42 @@ N_ACTIONS = 5
 step = st.tuples(st.lists(st.tuples(st.integers(0, N_ACTIONS - 1), st.integers(0, 3)), min_size=4, max_size=4), st.booleans())
 
 
+def feed_stream(buffer, n_envs, steps, dict_obs=False):
+    """
+    Feed ``steps`` (see ``step``; rewards are distinct numbers) into ``buffer``. Returns the log of the stream,
+    one entry per step: (actions, rewards, terminated, truncated, next_obs, continues_from_previous) per env.
+    An observation is (env, step within its chain, chain id): a fresh start gets a chain id never used before,
+    so it never equals the previous next observation. Event 3 is stored as a plain continuing step whose
+    successor starts elsewhere.
+    """
+    fresh = iter(range(1, 10**6))
+    current = np.array([[e, 0, next(fresh)] for e in range(n_envs)], dtype=np.float32)
+    log, broken = [], np.ones(n_envs, dtype=bool)
+    for t, (env_events, call_break) in enumerate(steps):
+        env_events = env_events[:n_envs]
+        if call_break:
+            buffer.break_chain()
+            broken[:] = True
+        actions = np.array([a for a, _ in env_events])
+        events = np.array([e for _, e in env_events])
+        rewards = (t + 1) + 0.01 * np.arange(n_envs)
+        next_obs = current.copy()
+        next_obs[:, 1] += 0.5
+        terminated, truncated = events == 1, events == 2
+        infos = [{"TimeLimit.truncated": bool(x)} for x in truncated]
+        log.append((actions, rewards, terminated, truncated, next_obs.copy(), ~broken.copy()))
+        obs_to_store = {"a": current, "b": current[:, 1:2]} if dict_obs else current
+        next_to_store = {"a": next_obs, "b": next_obs[:, 1:2]} if dict_obs else next_obs
+        buffer.add(obs_to_store, next_to_store, actions, rewards, terminated | truncated, infos)
+        current = next_obs.copy()
+        broken[:] = False
+        for e in range(n_envs):
+            if events[e] > 0:  # a reset (after an episode's end), or a discontinuity (event 3)
+                current[e] = [e, 0, next(fresh)]
+                broken[e] = True
+    return log
+
+
 def run_stream(buffer_cls, n_envs, rows, steps, optimize_memory_usage, dict_obs=False):
     if dict_obs:
         obs_space = spaces.Dict({"a": spaces.Box(-1e9, 1e9, (3,), np.float32), "b": spaces.Box(-1e9, 1e9, (1,), np.float32)})
@@ -38,34 +74,9 @@ def run_stream(buffer_cls, n_envs, rows, steps, optimize_memory_usage, dict_obs=
         optimize_memory_usage=optimize_memory_usage,
         handle_timeout_termination=not optimize_memory_usage,
     )
-    # an observation is (env, step within its chain, chain id): a fresh start gets a chain id never used before,
-    # so it never equals the previous next observation
-    fresh = iter(range(1, 10**6))
-    current = np.array([[e, 0, next(fresh)] for e in range(n_envs)], dtype=np.float32)
-    history = []  # per step: (actions, dones, chain_continues_from_previous_step per env)
-    broken = np.ones(n_envs, dtype=bool)
-    for env_events, call_break in steps:
-        env_events = env_events[:n_envs]
-        if call_break:
-            buffer.break_chain()
-            broken[:] = True
-        actions = np.array([a for a, _ in env_events])
-        events = np.array([e for _, e in env_events])
-        next_obs = current.copy()
-        next_obs[:, 1] += 0.5
-        dones = events > 0
-        infos = [{"TimeLimit.truncated": bool(e == 2)} for e in events]
-        history.append((actions, dones & (events < 3), ~broken.copy()))
-        obs_to_store = {"a": current, "b": current[:, 1:2]} if dict_obs else current
-        next_to_store = {"a": next_obs, "b": next_obs[:, 1:2]} if dict_obs else next_obs
-        # event 3 is stored as a plain continuing step whose successor starts elsewhere
-        buffer.add(obs_to_store, next_to_store, actions, np.zeros(n_envs), dones & (events < 3), infos)
-        current = next_obs.copy()
-        broken[:] = False
-        for e in range(n_envs):
-            if events[e] > 0:  # reset episode (or discontinuity): the next stored obs does not follow
-                current[e] = [e, 0, next(fresh)]
-                broken[e] = True
+    log = feed_stream(buffer, n_envs, steps, dict_obs)
+    # per step: (actions, dones, chain_continues_from_previous_step per env)
+    history = [(actions, terminated | truncated, follows) for actions, _, terminated, truncated, _, follows in log]
     return buffer, history
 
 
@@ -113,31 +124,37 @@ def test_brute_force_reference_sees_a_wrong_buffer():
     assert naive != expected  # the truncated row 1 has no next action; the naive rule gives it 3
 
 
-@pytest.mark.parametrize("optimize_memory_usage", [False, True])
-@pytest.mark.parametrize("n_envs", [1, 3])
-def test_samples_equal_sb3_buffer(optimize_memory_usage, n_envs):
-    """Same stream, same seed: the same batches (and the same random draws) as SB3's ReplayBuffer."""
-    rng = np.random.default_rng(0)
-    kwargs = dict(device="cpu", n_envs=n_envs, optimize_memory_usage=optimize_memory_usage,
-                  handle_timeout_termination=not optimize_memory_usage)  # fmt: skip
-    obs_space = spaces.Box(-10, 10, (3,), np.float32)
-    ours = NextActionReplayBuffer(40, obs_space, spaces.Discrete(3), **kwargs)
-    theirs = ReplayBuffer(40, obs_space, spaces.Discrete(3), **kwargs)
+def sample_both(ours, theirs, n_envs, n_adds, batch_size, seed):
+    """Add one random stream to both buffers, then sample both with one seed; checks the draws are the same."""
+    rng = np.random.default_rng(seed)
     obs = rng.normal(size=(n_envs, 3)).astype(np.float32)
-    for _ in range(60):
+    for _ in range(n_adds):
         next_obs = rng.normal(size=(n_envs, 3)).astype(np.float32)
         action, reward = rng.integers(0, 3, n_envs), rng.normal(size=n_envs)
         done = rng.random(n_envs) < 0.2
         infos = [{"TimeLimit.truncated": bool(rng.random() < 0.5)} for _ in range(n_envs)]
         for buffer in (ours, theirs):
             buffer.add(obs, next_obs, action, reward, done, infos)
-        obs = next_obs
+        obs = np.where(done[:, None], rng.normal(size=(n_envs, 3)), next_obs).astype(np.float32)
     np.random.seed(5)
-    a = ours.sample(16)
+    a = ours.sample(batch_size)
     state_a = np.random.get_state()[1].copy()
     np.random.seed(5)
-    b = theirs.sample(16)
+    b = theirs.sample(batch_size)
     assert np.array_equal(state_a, np.random.get_state()[1])
+    return a, b
+
+
+@pytest.mark.parametrize("optimize_memory_usage", [False, True])
+@pytest.mark.parametrize("n_envs", [1, 3])
+def test_samples_equal_sb3_buffer(optimize_memory_usage, n_envs):
+    """Same stream, same seed: the same batches (and the same random draws) as SB3's ReplayBuffer."""
+    kwargs = dict(device="cpu", n_envs=n_envs, optimize_memory_usage=optimize_memory_usage,
+                  handle_timeout_termination=not optimize_memory_usage)  # fmt: skip
+    obs_space = spaces.Box(-10, 10, (3,), np.float32)
+    ours = NextActionReplayBuffer(40, obs_space, spaces.Discrete(3), **kwargs)
+    theirs = ReplayBuffer(40, obs_space, spaces.Discrete(3), **kwargs)
+    a, b = sample_both(ours, theirs, n_envs, n_adds=60, batch_size=16, seed=0)
     for field in ("observations", "actions", "next_observations", "dones", "rewards"):
         assert (getattr(a, field) == getattr(b, field)).all(), field
     assert a.next_actions.shape == (16, 1) and a.next_action_valid.dtype == __import__("torch").bool
@@ -146,37 +163,6 @@ def test_samples_equal_sb3_buffer(optimize_memory_usage, n_envs):
 # ---- n-step returns: SB3's n-step window, and the action taken where it bootstraps ----------------------------
 
 GAMMA = 0.9
-
-
-def run_n_step_stream(buffer, n_envs, steps):
-    """
-    Feed ``steps`` (as in ``step``; rewards are distinct numbers) into ``buffer``. Returns the log of the stream,
-    one entry per step: (actions, rewards, terminated, truncated, next_obs, continues_from_previous) per env.
-    """
-    fresh = iter(range(1, 10**6))
-    current = np.array([[e, 0, next(fresh)] for e in range(n_envs)], dtype=np.float32)
-    log, broken = [], np.ones(n_envs, dtype=bool)
-    for t, (env_events, call_break) in enumerate(steps):
-        env_events = env_events[:n_envs]
-        if call_break:
-            buffer.break_chain()
-            broken[:] = True
-        actions = np.array([a for a, _ in env_events])
-        events = np.array([e for _, e in env_events])
-        rewards = (t + 1) + 0.01 * np.arange(n_envs)
-        next_obs = current.copy()
-        next_obs[:, 1] += 0.5
-        terminated, truncated = events == 1, events == 2
-        infos = [{"TimeLimit.truncated": bool(x)} for x in truncated]
-        log.append((actions, rewards, terminated, truncated, next_obs.copy(), ~broken.copy()))
-        buffer.add(current, next_obs, actions, rewards, terminated | truncated, infos)
-        current = next_obs.copy()
-        broken[:] = False
-        for e in range(n_envs):
-            if events[e] > 0:  # a reset (after an episode's end), or a discontinuity (event 3)
-                current[e] = [e, 0, next(fresh)]
-                broken[e] = True
-    return log
 
 
 def n_step_reference(log, t, e, n):
@@ -240,7 +226,7 @@ def check_n_step(buffer, log, n, reference=n_step_reference):
 )
 def test_n_step_next_actions_match_brute_force(n_envs, rows, n, steps):
     buffer = _n_step_buffer(n_envs, rows, n)
-    log = run_n_step_stream(buffer, n_envs, steps)
+    log = feed_stream(buffer, n_envs, steps)
     check_n_step(buffer, log, n)
 
 
@@ -248,7 +234,7 @@ def test_n_step_reference_sees_a_wrong_rule():
     """The check above fails for a buffer that gives the action after the *first* step of the window."""
     steps = [([(a, 0)] * 4, False) for a in (1, 2, 3, 4, 0, 1)]
     buffer = _n_step_buffer(1, 8, 3)
-    log = run_n_step_stream(buffer, 1, steps)
+    log = feed_stream(buffer, 1, steps)
 
     def first_step_action(log, t, e, n):
         ret, discount, obs, terminal, _ = n_step_reference(log, t, e, n)
@@ -262,26 +248,11 @@ def test_n_step_reference_sees_a_wrong_rule():
 @pytest.mark.parametrize("n_envs", [1, 3])
 def test_n_step_samples_equal_sb3_n_step_buffer(n_envs):
     """Without broken chains, every n-step field is SB3's NStepReplayBuffer's, from the same random draws."""
-    rng = np.random.default_rng(1)
     obs_space = spaces.Box(-10, 10, (3,), np.float32)
     kwargs = dict(device="cpu", n_envs=n_envs, n_steps=3, gamma=GAMMA)
     ours = NStepNextActionReplayBuffer(30 * n_envs, obs_space, spaces.Discrete(3), **kwargs)
     theirs = NStepReplayBuffer(30 * n_envs, obs_space, spaces.Discrete(3), **kwargs)
-    obs = rng.normal(size=(n_envs, 3)).astype(np.float32)
-    for _ in range(70):  # wraps around
-        next_obs = rng.normal(size=(n_envs, 3)).astype(np.float32)
-        action, reward = rng.integers(0, 3, n_envs), rng.normal(size=n_envs)
-        done = rng.random(n_envs) < 0.2
-        infos = [{"TimeLimit.truncated": bool(rng.random() < 0.5)} for _ in range(n_envs)]
-        for buffer in (ours, theirs):
-            buffer.add(obs, next_obs, action, reward, done, infos)
-        obs = np.where(done[:, None], rng.normal(size=(n_envs, 3)), next_obs).astype(np.float32)
-    np.random.seed(5)
-    a = ours.sample(64)
-    state_a = np.random.get_state()[1].copy()
-    np.random.seed(5)
-    b = theirs.sample(64)
-    assert np.array_equal(state_a, np.random.get_state()[1])
+    a, b = sample_both(ours, theirs, n_envs, n_adds=70, batch_size=64, seed=1)  # the buffer wraps around
     for field in ("observations", "actions", "next_observations", "dones", "rewards", "discounts"):
         assert th.equal(getattr(a, field), getattr(b, field)), field
 
