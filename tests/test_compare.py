@@ -240,3 +240,37 @@ def test_q_summary_gap_over_the_run():
     # seed 0: (4 + 7 + 1) / 3 = 4; seed 1: (-2 - 4) / 2 = -3
     assert summary["dqn"]["gap_over_run"] == [4.0, -3.0]
     assert summary["dqn"]["predicted_q"] == [4.0, 0.0] and summary["dqn"]["discounted_return"] == [3.0, 4.0]
+
+
+def test_sweep_report_over_a_hyperparameter(tmp_path):
+    """Per line and value: IQM, share of seeds over the value bound, member spread; from the committable files."""
+    from sb3_tedqn.compare.sweep import make_sweep_report
+
+    # dqn at the entry's value (100) and at 400, tedqn at 400; finals and held-out values written out per seed
+    finals = {"dqn": [10.0, 20.0, 30.0, 40.0], "dqn@target_update_interval=400": [400.0, 410.0, 420.0, 430.0],
+              "tedqn@target_update_interval=400": [500.0, 500.0, 500.0, 500.0]}  # fmt: skip
+    heldout = {"dqn": [150.0, 90.0, 1e4, 80.0], "dqn@target_update_interval=400": [99.0] * 4,
+               "tedqn@target_update_interval=400": [50.0, 60.0, 70.0, 101.0]}  # fmt: skip
+    (tmp_path / "grid.json").write_text(json.dumps({"env": "CartPole-v1", "algos": list(finals), "seeds": [0, 1, 2, 3]}))
+    for label in finals:
+        for seed in range(4):
+            folder = tmp_path / "runs" / label / f"seed{seed}"
+            folder.mkdir(parents=True)
+            (folder / "status.json").write_text(json.dumps({"state": "done"}))
+            result = {"timesteps": [1000, 2000], "episode_returns": [[1.0], [finals[label][seed]]],
+                      "q": {"timesteps": [2000], "heldout_q": [heldout[label][seed]], "predicted_q": [1.0],
+                            "discounted_return": [1.0]}}  # fmt: skip
+            (folder / "result.json").write_text(json.dumps(result))
+    (tmp_path / "member_spread.json").write_text(json.dumps({"tedqn@target_update_interval=400": {"0": 0.2, "1": 0.4}}))
+    make_sweep_report(tmp_path, "target_update_interval", 100, value_bound=100.0, reps=50)
+    rows = {
+        (row["algo"], row["value"]): row for row in json.loads((tmp_path / "sweep_target_update_interval.json").read_text())
+    }
+    assert set(rows) == {("dqn", 100), ("dqn", 400), ("tedqn", 400)}
+    # IQM of 4 scores: the mean of the middle two
+    assert rows[("dqn", 100)]["iqm"] == 25.0 and rows[("dqn", 400)]["iqm"] == 415.0
+    assert rows[("dqn", 100)]["diverged"] == 0.5 and rows[("dqn", 400)]["diverged"] == 0.0  # 150 and 1e4 exceed 100
+    assert rows[("tedqn", 400)]["diverged"] == 0.25
+    assert rows[("tedqn", 400)]["member_spread"] == pytest.approx(0.3) and rows[("tedqn", 400)]["spread_seeds"] == 2
+    assert rows[("dqn", 100)]["member_spread"] is None
+    assert (tmp_path / "sweep_target_update_interval.png").stat().st_size > 0

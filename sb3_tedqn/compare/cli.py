@@ -12,6 +12,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+import yaml
+
 from sb3_tedqn.compare.grid import GridSpec, ray_executor, run_grid
 from sb3_tedqn.compare.report import make_report
 
@@ -47,6 +49,19 @@ def _parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="re-render the report of a grid from its finished runs")
     report.add_argument("out")
     report.add_argument("--bootstrap-reps", type=int, default=2000)
+    report.add_argument(
+        "--sweep",
+        default=None,
+        metavar="KEY",
+        help="also a sweep report over KEY, read from labels algo@KEY=value (e.g. target_update_interval)",
+    )
+    report.add_argument("--default", default=None, help="with --sweep: KEY's value for plain labels (the entry's)")
+    report.add_argument(
+        "--value-bound",
+        type=float,
+        default=None,
+        help="with --sweep: r_max / (1 - gamma), above which a held-out max Q counts as diverged",
+    )
     return parser
 
 
@@ -54,6 +69,13 @@ def main(argv: Sequence[str]) -> None:
     args = _parser().parse_args(list(argv))
     if args.command == "report":
         make_report(args.out, reps=args.bootstrap_reps)
+        if args.sweep:
+            from sb3_tedqn.compare.sweep import make_sweep_report
+
+            if args.default is None or args.value_bound is None:
+                print("error: --sweep needs --default and --value-bound", file=sys.stderr)
+                sys.exit(2)
+            make_sweep_report(args.out, args.sweep, yaml.safe_load(args.default), args.value_bound, reps=args.bootstrap_reps)
         return
     n_timesteps = None if args.full else (args.n_timesteps or QUICK_TIMESTEPS)
     if n_timesteps == QUICK_TIMESTEPS and args.n_timesteps is None:
