@@ -5,7 +5,7 @@ from sb3_tedqn.buffers import DictNextActionReplayBuffer, NextActionReplayBuffer
 from sb3_tedqn.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, TEDQNPolicy
 from sb3_tedqn.tedqn import TEDQN
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "ADQN",
