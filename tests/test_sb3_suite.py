@@ -16,7 +16,7 @@ def sb3_source():
 
 @pytest.mark.parametrize("name", CLASSES)
 def test_sb3_dqn_tests_pass(sb3_source, name):
-    result = run_class(name, sb3_source, ["-n", "2"])
+    result = run_class(name, sb3_source)  # one process: SB3 has wall-clock tests (test_fps_logger)
     lines = result.stdout.strip().splitlines()
     assert result.returncode == 0, "\n".join(lines[-60:]) + result.stderr[-3000:]
     assert " passed" in lines[-1] and " failed" not in lines[-1], lines[-1]
