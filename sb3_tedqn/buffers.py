@@ -97,15 +97,14 @@ class _NextActionMixin:
         prev = (self.pos - 1) % self.buffer_size
         if prev == self.pos or not self._awaiting.any():
             return
-        linked = self._awaiting & self._continues(obs, prev)
-        action = action.reshape(self.n_envs, -1)
-        self.next_actions[prev, linked] = action[linked]
-        self.next_action_valid[prev, linked] = True
+        self.next_action_valid[prev] = self._awaiting & self._continues(obs, prev)
+        # every env's: where the chain does not continue it is a placeholder (a valid action index), flagged invalid
+        self.next_actions[prev] = action.reshape(self.n_envs, -1)
 
     def _after_add(self, action: np.ndarray, done: np.ndarray) -> None:
-        row = (self.pos - 1) % self.buffer_size
-        self.next_actions[row] = action.reshape(self.n_envs, -1)  # a placeholder that is a valid action
-        self.next_action_valid[row] = False
+        # the new row's next action is unknown until the next add (its next_actions slot holds an earlier,
+        # valid action index: zeros at first, then whatever was written there)
+        self.next_action_valid[(self.pos - 1) % self.buffer_size] = False
         self._awaiting = ~np.asarray(done, dtype=bool).reshape(self.n_envs)
 
     def _next_action_fields(self, batch_inds: np.ndarray, env_indices: np.ndarray) -> tuple[th.Tensor, th.Tensor]:
