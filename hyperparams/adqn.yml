@@ -144,3 +144,27 @@ paper/LunarLander-v3:
   exploration_steps: 5000
   policy_kwargs: "dict(net_arch=[64, 64])"
   n_targets: 3
+
+# Atari (every NoFrameskip-v4 game, e.g. PongNoFrameskip-v4; pip install "sb3-tedqn[atari]"): RL Zoo 2.9.2's
+# tuned DQN values for Atari (rl_zoo3/hyperparams/dqn.yml, entry "atari": AtariWrapper, 4 stacked frames,
+# CnnPolicy, 1e7 steps), with the replay memory stored once (optimize_memory_usage, which needs
+# handle_timeout_termination off) so that its 100,000 frames take about 2.8 GB rather than 5.6 GB.
+# A snapshot every 1,000 env steps = 250 gradient steps apart: the members differ.
+atari:
+  env_wrapper:
+    - stable_baselines3.common.atari_wrappers.AtariWrapper
+  frame_stack: 4
+  policy: 'CnnPolicy'
+  n_timesteps: !!float 1e7
+  buffer_size: 100000
+  learning_rate: !!float 1e-4
+  batch_size: 32
+  learning_starts: 100000
+  target_update_interval: 1000
+  train_freq: 4
+  gradient_steps: 1
+  exploration_fraction: 0.1
+  exploration_final_eps: 0.01
+  optimize_memory_usage: True
+  replay_buffer_kwargs: "dict(handle_timeout_termination=False)"
+  n_targets: 3

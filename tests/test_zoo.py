@@ -10,6 +10,7 @@ import optuna
 import pytest
 import yaml
 
+from sb3_tedqn import TEDQN
 from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, validate_hyperparams
 from sb3_tedqn.zoo.hyperparams import hyperparams_dir
 
@@ -37,6 +38,19 @@ def test_train_then_enjoy(tmp_path):
     assert list((tmp_path / "runs" / "CartPole-v1" / "TEDQN_1").glob("events.out.tfevents*"))
     out = cli("enjoy", "--algo", "tedqn", "--env", "CartPole-v1", "-f", "logs", "-n", "200", "--no-render", cwd=tmp_path)
     assert "Mean reward" in out.stdout or "Episode Reward" in out.stdout
+
+
+def test_atari_through_the_zoo_path(tmp_path):
+    """Pong with the `atari` entry (AtariWrapper, 4 frames, CnnPolicy, one stored copy of each frame): 500 steps of
+    TEDQN's gradient steps on pixels (a smaller buffer and start, so that it trains), then replayed by enjoy."""
+    cli("train", "--algo", "tedqn", "--env", "PongNoFrameskip-v4", "--seed", "0", "-n", "1500",
+        "-params", "buffer_size:1500", "learning_starts:1000", cwd=tmp_path)  # fmt: skip
+    run = tmp_path / "logs" / "tedqn" / "PongNoFrameskip-v4_1"
+    config = dict(yaml.unsafe_load((run / "PongNoFrameskip-v4" / "config.yml").read_text()))
+    assert config["policy"] == "CnnPolicy" and config["frame_stack"] == 4 and config["optimize_memory_usage"] is True
+    model = TEDQN.load(run / "PongNoFrameskip-v4.zip", device="cpu")
+    assert model.observation_space.shape == (4, 84, 84) and model._n_updates == (1500 - 1000) // 4
+    cli("enjoy", "--algo", "tedqn", "--env", "PongNoFrameskip-v4", "-f", "logs", "-n", "200", "--no-render", cwd=tmp_path)
 
 
 def test_dqn_key_runs_this_package_dqn_and_sb3_dqn_is_named_apart(tmp_path):
@@ -142,12 +156,12 @@ def test_baseline_file_may_not_set_fixed_arguments(tmp_path):
 
 def test_every_file_has_every_env_and_shares_all_but_the_ensemble():
     files = {algo: yaml.safe_load(hyperparams_file(algo).read_text()) for algo in ZOO_ALGOS}
-    for env in [*ENVS, "paper/CartPole-v1"]:
+    for env in [*ENVS, "paper/CartPole-v1", "atari"]:
         shared = {algo: {k: v for k, v in entries[env].items() if k not in ENSEMBLE_KEYS} for algo, entries in files.items()}
         reference = shared["tedqn"]
         for algo, values in shared.items():
             assert values == reference, (algo, env)
-        env_id = env.split("/")[-1]
+        env_id = "PongNoFrameskip-v4" if env == "atari" else env.split("/")[-1]
         setting = env.split("/")[0] if "/" in env else None
         for algo in ZOO_ALGOS:
             validate_hyperparams(hyperparams_file(algo), ZOO_ALGOS[algo], env_id, setting)

@@ -51,10 +51,22 @@ def entry_name(env_id: str, setting: str | None = None) -> str:
     return env_id if not setting else f"{setting}/{env_id}"
 
 
+def is_atari(env_id: str) -> bool:
+    """Whether ``env_id`` is an ALE game, as rl_zoo3 decides it (its entry point is ale_py's AtariEnv)."""
+    import gymnasium as gym
+    import rl_zoo3.import_envs  # noqa: F401  (registers ale_py's games where ale-py is installed, as the zoo does)
+
+    spec = gym.envs.registry.get(env_id)
+    return spec is not None and "AtariEnv" in str(spec.entry_point)
+
+
 def load_entry(path: Path | str, env_id: str, setting: str | None = None) -> dict[str, Any]:
+    """The entry of ``env_id`` (or ``<setting>/<env_id>``); an Atari game without its own entry gets ``atari``."""
     with open(path) as file:
         entries = yaml.safe_load(file) or {}
     name = entry_name(env_id, setting)
+    if name not in entries and setting is None and "atari" in entries and is_atari(env_id):
+        name = "atari"  # as rl_zoo3 does
     if name not in entries:
         available = ", ".join(sorted(entries))
         raise HyperparameterError(f"{path}: no entry {name!r} (entries: {available})")
