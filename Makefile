@@ -1,7 +1,7 @@
 SHELL := /bin/bash
 PY ?= python
 
-.PHONY: install test test-all lint format type commit-checks
+.PHONY: install test test-all lint format type commit-checks docs
 
 install:  ## set up a fresh checkout (virtual environment in .venv)
 	python3 -m venv .venv && . .venv/bin/activate && pip install -q --upgrade pip \
@@ -14,7 +14,7 @@ test-all:  ## every test, the slow ones too
 	$(PY) -m pytest -q -m ""
 
 lint:
-	$(PY) -m ruff check sb3_tedqn tests examples benchmarks
+	$(PY) -m ruff check sb3_tedqn tests examples benchmarks docs/conf.py
 
 format:
 	$(PY) -m ruff format sb3_tedqn tests examples benchmarks
@@ -23,3 +23,6 @@ type:
 	$(PY) -m mypy sb3_tedqn
 
 commit-checks: format type lint
+
+docs:  ## the documentation site (Sphinx, warnings as errors) in docs/_build/html
+	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html

@@ -26,6 +26,21 @@ from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, regi
 from sb3_tedqn.zoo.hyperparams import entry_name, parse_zoo_params, resolve_entry
 
 
+#: What ``--help`` of the zoo's subcommands shows first: this package's own flags and algorithms, then the zoo's help
+OWN_FLAGS = {
+    command: f"""sb3-tedqn {command}: rl_zoo3's {zoo} with this package's algorithms ({", ".join(ZOO_ALGOS)}) registered.
+Flags of sb3-tedqn (on top of rl_zoo3's, below):
+  --setting NAME        use the hyperparameter entry NAME/<env> (e.g. paper) instead of <env>{extra}
+Without -conf, hyperparameters come from this package's files, checked (with -params) before training starts.
+"""
+    for command, zoo, extra in [
+        ("train", "train", ""),
+        ("tune", "train -optimize", "\n  (-optimize is added for you; --n-trials, --storage, --study-name as in rl_zoo3)"),
+        ("enjoy", "enjoy", "\n  (enjoy reads the saved model: --setting is not needed)"),
+    ]
+}
+
+
 def _pre_parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--algo", default="tedqn")
@@ -96,6 +111,8 @@ def main(argv: Sequence[str] | None = None) -> None:
 
         compare_main([command, *rest])
         return
+    if "-h" in rest or "--help" in rest:
+        print(OWN_FLAGS[command])
     register()
     try:
         if command == "enjoy":

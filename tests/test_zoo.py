@@ -122,6 +122,15 @@ def test_bad_command_line_values_end_in_one_line(tmp_path, args, message):
     assert not (tmp_path / "logs").exists() and not (tmp_path / "grid" / "runs").exists()
 
 
+@pytest.mark.parametrize("command", ["train", "tune", "enjoy", "compare", "report"])
+def test_subcommand_help_shows_this_package_flags(tmp_path, command):
+    out = cli(command, "--help", cwd=tmp_path).stdout
+    own = {"train": "--setting", "tune": "--setting", "enjoy": "sb3-tedqn enjoy", "compare": "--algos", "report": "--sweep"}
+    assert own[command] in out
+    if command in ("train", "tune", "enjoy"):
+        assert "--algo" in out and "tedqn" in out  # and rl_zoo3's own help after it
+
+
 def test_top_level_help_lists_every_subcommand(tmp_path):
     result = cli("--help", cwd=tmp_path)
     for command in ("train", "enjoy", "tune", "compare", "report"):

@@ -1,0 +1,42 @@
+"""The documentation: the Sphinx site builds without a warning, and every Python example in it (and in the
+README) runs, so that none can rot. Examples run as written, with ``learn()`` capped at 1,000 steps."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [
+    *sorted(p for p in (ROOT / "docs").rglob("*.md") if p.relative_to(ROOT / "docs").parts[0] not in ("results", "_build")),
+    ROOT / "README.md",
+]
+EXAMPLES = [(page, block) for page in PAGES for block in re.findall(r"```python\n(.*?)```", page.read_text(), re.S)]
+
+
+def test_docs_build_without_warnings(tmp_path):
+    command = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(ROOT / "docs"), str(tmp_path)]
+    result = subprocess.run(command, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-5000:]
+    assert (tmp_path / "modules" / "tedqn.html").exists()
+    assert "target_decay" in (tmp_path / "modules" / "tedqn.html").read_text()  # autodoc found the docstrings
+
+
+def test_there_are_examples():
+    assert len(EXAMPLES) >= 3
+
+
+@pytest.mark.parametrize(("page", "code"), EXAMPLES, ids=[f"{p.relative_to(ROOT)}-{i}" for i, (p, _) in enumerate(EXAMPLES)])
+def test_example_runs(tmp_path, monkeypatch, page, code):
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    learn = OffPolicyAlgorithm.learn
+
+    def short_learn(self, total_timesteps, *args, **kwargs):
+        return learn(self, min(total_timesteps, 1_000), *args, **kwargs)
+
+    monkeypatch.setattr(OffPolicyAlgorithm, "learn", short_learn)
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, f"{page.name} example", "exec"), {"__name__": "__doc_example__"})
