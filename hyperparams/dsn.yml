@@ -160,3 +160,28 @@ atari:
   exploration_final_eps: 0.01
   optimize_memory_usage: True
   replay_buffer_kwargs: "dict(handle_timeout_termination=False)"
+
+# MinAtar (every game, e.g. MinAtar/Breakout-v1; pip install "sb3-tedqn[minatar]"): the values of the MinAtar DQN
+# baseline (Young & Tian 2019; examples/dqn.py of github.com/kenjyoung/MinAtar): 5e6 frames, batch 32, replay
+# 100,000, target update every 1,000 frames, one gradient step per frame, gamma 0.99, 5,000 random frames
+# before learning, epsilon 1 -> 0.1 linearly, centered RMSProp (step size 2.5e-4, alpha 0.95, momentum 0.95,
+# eps 0.01), the Huber loss, one 3x3 convolution of 16 filters and one hidden layer of 128 units
+# (sb3_tedqn.minatar.MinAtarCNN, net_arch [128]), no gradient clipping (max_grad_norm 1e10). One difference: the baseline anneals epsilon over the 100,000
+# frames after the random start; SB3 anneals from frame 0, here over 105,000 frames, so both reach 0.1 at
+# frame 105,000. A snapshot every 1,000 env steps = 1,000 gradient steps apart.
+minatar:
+  n_timesteps: !!float 5e6
+  policy: 'CnnPolicy'
+  learning_rate: !!float 2.5e-4
+  batch_size: 32
+  buffer_size: 100000
+  learning_starts: 5000
+  gamma: 0.99
+  target_update_interval: 1000
+  train_freq: 1
+  gradient_steps: 1
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.1
+  exploration_steps: 105000
+  max_grad_norm: !!float 1e10
+  policy_kwargs: "dict(net_arch=[128], features_extractor_class=MinAtarCNN, normalize_images=False, optimizer_class=th.optim.RMSprop, optimizer_kwargs=dict(alpha=0.95, momentum=0.95, eps=0.01, centered=True))"

@@ -71,7 +71,10 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
         if overrides:  # rl_zoo3 applies them; check them here first, so that a bad value stops before training
             validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting, overrides=overrides)
         resolved = resolve_entry(entry, known.n_timesteps)
-        if known.setting or resolved != entry:  # rl_zoo3 looks entries up by env id: hand it a file with that one entry
+        shared_entry = known.env.startswith("MinAtar/")  # the file's `minatar` entry, which rl_zoo3 does not know
+        if (
+            known.setting or resolved != entry or shared_entry
+        ):  # rl_zoo3 looks entries up by env id: hand it a file with that one entry
             handle, path = tempfile.mkstemp(prefix=f"{known.algo}-{known.setting or 'entry'}-", suffix=".yml")
             with os.fdopen(handle, "w") as file:
                 yaml.safe_dump({known.env: resolved}, file)

@@ -53,6 +53,39 @@ def test_atari_through_the_zoo_path(tmp_path):
     cli("enjoy", "--algo", "tedqn", "--env", "PongNoFrameskip-v4", "-f", "logs", "-n", "200", "--no-render", cwd=tmp_path)
 
 
+def test_minatar_through_the_zoo_path(tmp_path):
+    """A MinAtar game with the `minatar` entry (the MinAtar DQN baseline's network and optimizer): 200 gradient
+    steps through the zoo path, then replayed by enjoy."""
+    cli("train", "--algo", "tedqn", "--env", "MinAtar/Breakout-v1", "--seed", "0", "-n", "1200",
+        "-params", "buffer_size:1200", "learning_starts:1000", cwd=tmp_path)  # fmt: skip
+    model = TEDQN.load(tmp_path / "logs" / "tedqn" / "MinAtar-Breakout-v1_1" / "MinAtar-Breakout-v1.zip", device="cpu")
+    assert type(model.policy.optimizer).__name__ == "RMSprop" and model.policy.optimizer.defaults["centered"]
+    assert type(model.q_net.features_extractor).__name__ == "MinAtarCNN" and model._n_updates == 200
+    out = cli("enjoy", "--algo", "tedqn", "--env", "MinAtar/Breakout-v1", "-f", "logs", "-n", "100", "--no-render",
+              cwd=tmp_path)  # fmt: skip
+    assert "Episodes" in out.stdout or "Mean reward" in out.stdout
+
+
+def test_minatar_network_is_the_baselines():
+    """One 3x3 convolution of 16 filters (stride 1) on the 10x10 state, then (in the Q-head) 128 units."""
+    import gymnasium as gym
+    import torch as th
+
+    from sb3_tedqn.minatar import MinAtarCNN, register_minatar_envs
+
+    assert register_minatar_envs()
+    space = gym.make("MinAtar/Breakout-v1").observation_space  # (10, 10, 4), channels last
+    extractor = MinAtarCNN(space)
+    conv = extractor.conv[0]
+    assert (conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride) == (4, 16, (3, 3), (1, 1))
+    assert extractor.features_dim == 16 * 8 * 8
+    obs = th.zeros(2, 10, 10, 4)
+    obs[0, 3, 5, 1] = 1.0  # one cell of channel 1 set: the features of sample 0 depend on it, sample 1's do not
+    features = extractor(obs)
+    reference = th.relu(th.nn.functional.conv2d(obs.permute(0, 3, 1, 2), conv.weight, conv.bias)).flatten(1)
+    assert th.equal(features, reference) and features.shape == (2, 1024)
+
+
 def test_dqn_key_runs_this_package_dqn_and_sb3_dqn_is_named_apart(tmp_path):
     common = ("--env", "CartPole-v1", "--seed", "0", "-tb", "runs", "-n", "300", "-params", "learning_starts:100")
     cli("train", "--algo", "dqn", *common, cwd=tmp_path)
@@ -165,12 +198,12 @@ def test_baseline_file_may_not_set_fixed_arguments(tmp_path):
 
 def test_every_file_has_every_env_and_shares_all_but_the_ensemble():
     files = {algo: yaml.safe_load(hyperparams_file(algo).read_text()) for algo in ZOO_ALGOS}
-    for env in [*ENVS, "paper/CartPole-v1", "atari"]:
+    for env in [*ENVS, "paper/CartPole-v1", "atari", "minatar"]:
         shared = {algo: {k: v for k, v in entries[env].items() if k not in ENSEMBLE_KEYS} for algo, entries in files.items()}
         reference = shared["tedqn"]
         for algo, values in shared.items():
             assert values == reference, (algo, env)
-        env_id = "PongNoFrameskip-v4" if env == "atari" else env.split("/")[-1]
+        env_id = {"atari": "PongNoFrameskip-v4", "minatar": "MinAtar/Breakout-v1"}.get(env, env.split("/")[-1])
         setting = env.split("/")[0] if "/" in env else None
         for algo in ZOO_ALGOS:
             validate_hyperparams(hyperparams_file(algo), ZOO_ALGOS[algo], env_id, setting)

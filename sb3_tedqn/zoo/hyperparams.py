@@ -65,8 +65,11 @@ def load_entry(path: Path | str, env_id: str, setting: str | None = None) -> dic
     with open(path) as file:
         entries = yaml.safe_load(file) or {}
     name = entry_name(env_id, setting)
-    if name not in entries and setting is None and "atari" in entries and is_atari(env_id):
-        name = "atari"  # as rl_zoo3 does
+    if name not in entries and setting is None:
+        if "atari" in entries and is_atari(env_id):
+            name = "atari"  # as rl_zoo3 does
+        elif "minatar" in entries and env_id.startswith("MinAtar/"):
+            name = "minatar"  # every MinAtar game shares the MinAtar baseline's values
     if name not in entries:
         available = ", ".join(sorted(entries))
         raise HyperparameterError(f"{path}: no entry {name!r} (entries: {available})")

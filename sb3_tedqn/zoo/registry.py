@@ -27,6 +27,13 @@ def register() -> None:
     from sb3_tedqn.zoo import samplers
 
     ZOO.update(ZOO_ALGOS)
+    # MinAtar: its envs, and its network's name for the policy_kwargs strings rl_zoo3 evaluates in exp_manager
+    from rl_zoo3 import exp_manager
+
+    from sb3_tedqn.minatar import MinAtarCNN, register_minatar_envs
+
+    register_minatar_envs()
+    exp_manager.MinAtarCNN = MinAtarCNN  # type: ignore[attr-defined]
     for key in ZOO_ALGOS:
         hyperparams_opt.HYPERPARAMS_SAMPLER[key] = samplers.SAMPLERS[key]
         hyperparams_opt.HYPERPARAMS_CONVERTER[key] = samplers.CONVERTERS[key]
