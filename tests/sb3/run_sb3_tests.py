@@ -50,6 +50,10 @@ def sb3_tests(cache: Path | None = None) -> Path:
 def run_class(name: str, source: Path, pytest_args: Sequence[str] = ()) -> subprocess.CompletedProcess[str]:
     """SB3's tests with sb3_tedqn.<name> as DQN, in a pytest process of its own (output captured)."""
     env = {**os.environ, "SB3_TEDQN_CLASS": name, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    # One torch thread: SB3's tests use tiny networks, and its wall-clock test (test_logger.py::test_fps_logger)
+    # measured 49-52 fps against the 100 it needs for ADQN / TEDQN when two intra-op threads shared the two cores
+    # with other work (they wait on each other); with one thread it is several times above the bound.
+    env.setdefault("OMP_NUM_THREADS", "1")
     command = [sys.executable, "-m", "pytest", "-p", "tests.sb3.plugin", "tests", "-q", "-rfEs", "-p", "no:cacheprovider",
                *pytest_args]  # fmt: skip
     return subprocess.run(command, cwd=source, env=env, capture_output=True, text=True)
