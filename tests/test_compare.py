@@ -273,4 +273,6 @@ def test_sweep_report_over_a_hyperparameter(tmp_path):
     assert rows[("tedqn", 400)]["diverged"] == 0.25
     assert rows[("tedqn", 400)]["member_spread"] == pytest.approx(0.3) and rows[("tedqn", 400)]["spread_seeds"] == 2
     assert rows[("dqn", 100)]["member_spread"] is None
+    # P(it > dqn at the same value): every tedqn@400 score (500) beats every dqn@400 score; none for dqn itself
+    assert rows[("tedqn", 400)]["p_over_dqn"]["point"] == 1.0 and "p_over_dqn" not in rows[("dqn", 400)]
     assert (tmp_path / "sweep_target_update_interval.png").stat().st_size > 0

@@ -47,7 +47,32 @@ def member_spreads(out: Path, grid: dict[str, Any]) -> dict[str, dict[str, float
     return spreads
 
 
-def sweep_table(out: str | Path, key: str, default: Any, value_bound: float, reps: int = 2000) -> list[dict[str, Any]]:
+def _improvement_over(rows: list[dict[str, Any]], finals: dict[str, list[float]], reference: str, reps: int) -> None:
+    """Each row's P(it > ``reference`` at the same value) with its 95% CI (rliable), in place."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    base = {row["value"]: row["label"] for row in rows if row["algo"] == reference}
+    pairs = {
+        str(i): (np.asarray(finals[row["label"]]).reshape(-1, 1), np.asarray(finals[base[row["value"]]]).reshape(-1, 1))
+        for i, row in enumerate(rows)
+        if row["algo"] != reference and row["value"] in base
+    }
+    if not pairs:
+        return
+    np.random.seed(0)
+    point, interval = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
+    for i, row in enumerate(rows):
+        if str(i) in pairs:
+            row[f"p_over_{reference}"] = {
+                "point": float(point[str(i)]),
+                "ci95": [float(v) for v in np.ravel(interval[str(i)])],
+            }
+
+
+def sweep_table(
+    out: str | Path, key: str, default: Any, value_bound: float, reps: int = 2000, reference: str = "dqn"
+) -> list[dict[str, Any]]:
     out = Path(out)
     grid, runs = collect(out)
     table = summarise(grid["env"], runs)
@@ -70,23 +95,27 @@ def sweep_table(out: str | Path, key: str, default: Any, value_bound: float, rep
             "heldout_median": float(np.median(heldout)) if heldout else None,
             "member_spread": float(np.mean(spread)) if spread else None, "spread_seeds": len(spread),
         })  # fmt: skip
-    return sorted(rows, key=lambda row: (row["algo"], float(row["value"])))
+    rows = sorted(rows, key=lambda row: (row["algo"], float(row["value"])))
+    _improvement_over(rows, {label: table[label]["finals"] for label in runs}, reference, reps)
+    return rows
 
 
-def render(rows: list[dict[str, Any]], key: str) -> str:
+def render(rows: list[dict[str, Any]], key: str, reference: str = "dqn") -> str:
     lines = [
-        f"| algorithm | {key} | seeds | IQM final [95% CI] | mean ± std final | threshold reached | first step "
-        "(mean) | held-out max Q > bound | held-out max Q (median) | member spread (seeds) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        f"| algorithm | {key} | seeds | IQM final [95% CI] | mean ± std final | P(it > {reference}) [95% CI] | threshold "
+        "reached | first step (mean) | held-out max Q > bound | held-out max Q (median) | member spread (seeds) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         reach = f"{row['reach_step']['mean']:.0f}" if row["reach_step"] else "—"
         spread = f"{row['member_spread']:.3f} ({row['spread_seeds']})" if row["member_spread"] is not None else "—"
         diverged = "—" if row["diverged"] is None else f"{row['diverged']:.0%}"
         heldout = "—" if row["heldout_median"] is None else f"{row['heldout_median']:.1f}"
+        p = row.get(f"p_over_{reference}")
+        improvement = f"{p['point']:.2f} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}]" if p else "—"
         lines.append(
             f"| {row['algo']} | {row['value']} | {row['seeds']} | {row['iqm']:.1f} [{row['ci95'][0]:.1f}, "
-            f"{row['ci95'][1]:.1f}] | {row['final']['mean']:.1f} ± {row['final']['std']:.1f} | "
+            f"{row['ci95'][1]:.1f}] | {row['final']['mean']:.1f} ± {row['final']['std']:.1f} | {improvement} | "
             f"{row['reached']}/{row['seeds']} | {reach} | {diverged} | {heldout} | {spread} |"
         )
     return "\n".join(lines) + "\n"
@@ -107,8 +136,11 @@ def plot(rows: list[dict[str, Any]], key: str, path: Path) -> None:
         line = ax_score.plot(x, iqm, marker="o", label=algo)[0]
         ax_score.fill_between(x, low, high, color=line.get_color(), alpha=0.15)
         ax_div.plot(x, [100 * (row["diverged"] or 0.0) for row in mine], marker="o", color=line.get_color(), label=algo)
+    values = sorted({float(row["value"]) for row in rows})
     for ax in (ax_score, ax_div):
         ax.set_xscale("log")
+        ax.set_xticks(values, [f"{v:g}" for v in values])
+        ax.minorticks_off()
         ax.set_xlabel(f"{key} (env steps, log scale)")
         ax.grid(alpha=0.3)
     ax_score.set_ylabel("IQM final score (95% CI)")
