@@ -70,6 +70,7 @@ class _NextActionMixin:
     next_actions: np.ndarray  # [rows, n_envs, action_dim]
     next_action_valid: np.ndarray  # [rows, n_envs] bool
     _awaiting: np.ndarray  # [n_envs] bool: the newest row of this env continues and awaits its next action
+    _records_cuts = False  # whether _chain_cut does anything (kept off the per-add path otherwise)
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)  # the SB3 buffer's own arguments
@@ -86,7 +87,11 @@ class _NextActionMixin:
 
     def break_chain(self) -> None:
         """Forget the pending rows: the next transition added does not follow them."""
+        self._chain_cut((self.pos - 1) % self.buffer_size, self._awaiting)
         self._awaiting[:] = False
+
+    def _chain_cut(self, row: int, envs: np.ndarray) -> None:
+        """The trajectory of ``envs`` was cut after ``row`` (no successor will come); a hook for subclasses."""
 
     def _continues(self, obs: Any, prev: int) -> np.ndarray:
         """[n_envs] bool: ``obs`` is the next observation stored for row ``prev`` of each env."""
@@ -97,7 +102,10 @@ class _NextActionMixin:
         prev = (self.pos - 1) % self.buffer_size
         if prev == self.pos or not self._awaiting.any():
             return
-        self.next_action_valid[prev] = self._awaiting & self._continues(obs, prev)
+        linked = self._awaiting & self._continues(obs, prev)
+        self.next_action_valid[prev] = linked
+        if self._records_cuts:
+            self._chain_cut(prev, self._awaiting & ~linked)
         # every env's: where the chain does not continue it is a placeholder (a valid action index), flagged invalid
         self.next_actions[prev] = action.reshape(self.n_envs, -1)
 
@@ -188,17 +196,10 @@ class NStepNextActionReplayBuffer(_NextActionMixin, NStepReplayBuffer):
     SB3's code with the same random draws.
     """
 
-    def _link(self, obs: np.ndarray, action: np.ndarray) -> None:
-        prev = (self.pos - 1) % self.buffer_size
-        if prev != self.pos and self._awaiting.any():
-            # a row that awaited its successor and does not get it: the trajectory was cut there
-            self.timeouts[prev, self._awaiting & ~self._continues(obs, prev)] = 1.0
-        super()._link(obs, action)
+    _records_cuts = True
 
-    def break_chain(self) -> None:
-        prev = (self.pos - 1) % self.buffer_size
-        self.timeouts[prev, self._awaiting] = 1.0
-        super().break_chain()
+    def _chain_cut(self, row: int, envs: np.ndarray) -> None:
+        self.timeouts[row, envs] = 1.0  # stored as a truncation: SB3's n-step window ends there
 
     def _continues(self, obs: np.ndarray, prev: int) -> np.ndarray:
         return _same_rows(self.next_observations[prev], obs, self.n_envs)
