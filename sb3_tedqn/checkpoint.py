@@ -1,34 +1,54 @@
 """
-Checkpoints that resume bit for bit.
+Checkpoints that resume bit for bit, taken during ``learn()`` or between two calls.
 
-``model.save`` (SB3) keeps the networks, the optimizer and the counters, but not the replay buffer, the RNG
-states (numpy's global generator, Python's, torch's, the action space's) nor the env, so a resumed run
-drifts from an uninterrupted one. A checkpoint is a folder holding all of them:
+SB3's ``model.save`` keeps the networks, the optimizer and the counters, but not the replay buffer, the RNG
+states, the env nor the callbacks, so a resumed run drifts from an uninterrupted one. A checkpoint is a folder:
 
-    model.zip           model.save(...)
+    model.zip           model.save(...): networks, ensemble, optimizer, counters, the run's total budget
     replay_buffer.pkl   model.save_replay_buffer(...)
-    state.pkl           RNG states and, when it can be pickled, the training VecEnv (mid-episode state included)
+    state.pkl           the RNG states (numpy, Python, torch, the action space's), the training env's state
+                        (every sub-env mid-episode, the VecEnv wrappers, the monitor file written so far), the
+                        callbacks' state (EvalCallback's evaluations and best score, its eval env, ...) and the
+                        tensorboard folder of the run
 
-It is written into a temporary folder first and renamed into place, so a crash never leaves half a checkpoint.
+It is written into a temporary folder and renamed into place, so a kill during the write leaves the previous
+checkpoint whole. Taken by :class:`ResumableCheckpointCallback` at the start of a rollout, after the previous
+rollout's gradient steps, the one point of SB3's loop where nothing is half done: :func:`resume_learning`
+continues from there to the original budget, so every schedule (ε, learning rate) continues as it would have.
+
+Restoring the env needs a ``DummyVecEnv`` whose sub-envs can be pickled (a ``SubprocVecEnv`` or an env holding
+C handles is reset instead, with a warning: the run continues, but not bit for bit).
 """
 
+import glob
 import os
 import pickle
 import random
+import re
 import shutil
 import tempfile
 import warnings
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 import cloudpickle
+import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.type_aliases import GymEnv
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.logger import KVWriter, Logger, TensorBoardOutputFormat, make_output_format
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 SelfAlgorithm = TypeVar("SelfAlgorithm", bound=BaseAlgorithm)
 
+FORMAT_VERSION = 2
+CHECKPOINT_NAME = re.compile(r"^(?P<prefix>.+)_(?P<steps>\d+)_steps$")
 
+
+# RNG states
 def _rng_states(model: BaseAlgorithm) -> dict[str, Any]:
     return {
         "numpy": np.random.get_state(),
@@ -48,22 +68,225 @@ def _set_rng_states(model: BaseAlgorithm, states: dict[str, Any]) -> None:
     model.action_space.np_random.bit_generator.state = states["action_space"]
 
 
-def save_checkpoint(model: BaseAlgorithm, path: str) -> None:
-    """Write a checkpoint folder at ``path`` (replacing an older one atomically)."""
-    parent = os.path.dirname(os.path.abspath(path))
+# Env state
+def _picklable_attributes(obj: Any, skip: set[str]) -> dict[str, bytes]:
+    state = {}
+    for name, value in vars(obj).items():
+        if name in skip:
+            continue
+        try:
+            state[name] = cloudpickle.dumps(value)
+        except Exception:  # a handle (file, window, process): left as the new object has it
+            continue
+    return state
+
+
+def _monitors(env: gym.Env) -> list[Monitor]:
+    found = []
+    while True:
+        if isinstance(env, Monitor):
+            found.append(env)
+        if not isinstance(env, gym.Wrapper):
+            return found
+        env = env.env
+
+
+def _sub_env_state(env: gym.Env) -> dict[str, Any]:
+    """The pickled env (Monitor's open file set aside) and the text its Monitor files hold so far."""
+    monitors = _monitors(env)
+    writers = [monitor.results_writer for monitor in monitors]
+    files: list[str | None] = []
+    for writer in writers:
+        if writer is None:
+            files.append(None)
+            continue
+        writer.file_handler.flush()
+        with open(writer.file_handler.name) as file:
+            files.append(file.read())
+    try:
+        for monitor in monitors:
+            monitor.results_writer = None
+        pickled = cloudpickle.dumps(env)
+    finally:
+        for monitor, writer in zip(monitors, writers, strict=True):
+            monitor.results_writer = writer
+    return {"env": pickled, "monitor_files": files}
+
+
+def _restore_sub_env(old: gym.Env, state: dict[str, Any]) -> gym.Env:
+    new = cloudpickle.loads(state["env"])
+    for old_monitor, new_monitor, text in zip(_monitors(old), _monitors(new), state["monitor_files"], strict=True):
+        writer, old_monitor.results_writer = old_monitor.results_writer, None
+        new_monitor.results_writer = writer
+        if writer is not None and text is not None:  # the file as it was at the checkpoint (no duplicate rows)
+            writer.file_handler.seek(0)
+            writer.file_handler.truncate()
+            writer.file_handler.write(text)
+            writer.file_handler.flush()
+    try:
+        old.close()
+    except Exception:
+        pass
+    return new
+
+
+_VEC_SKIP = {"venv", "envs", "class_attributes", "observation_space", "action_space", "results_writer"}
+
+
+def vec_env_state(venv: VecEnv) -> dict[str, Any] | None:
+    """Everything needed to put a VecEnv back where it was, or None (with a warning) where that is not possible."""
+    layers = []
+    base: VecEnv = venv
+    while isinstance(base, VecEnvWrapper):
+        layers.append({"class": type(base).__name__, "attributes": _picklable_attributes(base, _VEC_SKIP)})
+        base = base.venv
+    if not isinstance(base, DummyVecEnv):
+        warnings.warn(
+            f"{type(base).__name__} cannot be checkpointed (its envs live in other processes); a resumed run resets it.",
+            stacklevel=3,
+        )
+        return None
+    try:
+        sub_envs = [_sub_env_state(env) for env in base.envs]
+    except Exception as error:  # an env with C handles (some simulators): resumed runs start new episodes
+        warnings.warn(f"The env could not be pickled ({error!r}); a resumed run resets it.", stacklevel=3)
+        return None
+    return {"layers": layers, "base": _picklable_attributes(base, _VEC_SKIP), "sub_envs": sub_envs}
+
+
+def restore_vec_env_state(venv: VecEnv, state: dict[str, Any] | None) -> bool:
+    """Put ``venv`` (a fresh env of the same make) back into the saved state; False where it could not be."""
+    if state is None:
+        return False
+    layer: VecEnv = venv
+    for saved in state["layers"]:
+        if type(layer).__name__ != saved["class"]:
+            raise ValueError(f"The env's wrappers differ from the checkpoint's: {type(layer).__name__} != {saved['class']}")
+        vars(layer).update({name: cloudpickle.loads(value) for name, value in saved["attributes"].items()})
+        layer = layer.venv  # type: ignore[attr-defined]
+    if not isinstance(layer, DummyVecEnv) or len(layer.envs) != len(state["sub_envs"]):
+        raise ValueError(f"The env ({layer}) is not a DummyVecEnv with {len(state['sub_envs'])} envs, as the checkpoint's")
+    vars(layer).update({name: cloudpickle.loads(value) for name, value in state["base"].items()})
+    layer.envs = [_restore_sub_env(old, saved) for old, saved in zip(layer.envs, state["sub_envs"], strict=True)]
+    return True
+
+
+# Callback state
+_CALLBACK_SKIP = {"model", "training_env", "logger", "parent", "locals", "globals", "pbar"}
+
+
+def _children(callback: BaseCallback) -> list[BaseCallback]:
+    children: list[BaseCallback] = []
+    for name in sorted(vars(callback)):
+        value = getattr(callback, name)
+        if isinstance(value, BaseCallback):
+            children.append(value)
+        elif isinstance(value, (list, tuple)) and any(isinstance(item, BaseCallback) for item in value):
+            children.extend(item for item in value if isinstance(item, BaseCallback))
+    return children
+
+
+def flatten_callbacks(root: BaseCallback) -> list[BaseCallback]:
+    """Every callback of a tree, depth first, without the containers (CallbackList), the progress bar and the
+    restorer, so that ``[a, b]`` and ``CallbackList([a, b])`` match."""
+    found: list[BaseCallback] = []
+    seen: set[int] = set()
+
+    def walk(callback: BaseCallback) -> None:
+        if id(callback) in seen:
+            return
+        seen.add(id(callback))
+        if not isinstance(callback, (CallbackList, ProgressBarCallback, _RestoreCallbacks)):
+            found.append(callback)
+        for child in _children(callback):
+            walk(child)
+
+    walk(root)
+    return found
+
+
+def _callback_state(callback: BaseCallback) -> dict[str, Any]:
+    state: dict[str, Any] = {}
+    for name, value in vars(callback).items():
+        if name in _CALLBACK_SKIP or isinstance(value, (str, os.PathLike, BaseCallback, BaseAlgorithm, gym.Env)):
+            continue  # paths come from the new callback; a plain gym.Env is the callback's own, reseeded copy
+        if isinstance(value, (list, tuple)) and any(isinstance(item, BaseCallback) for item in value):
+            continue
+        if isinstance(value, VecEnv):
+            state[name] = ("vec_env", vec_env_state(value))
+            continue
+        try:
+            state[name] = ("value", cloudpickle.dumps(value))
+        except Exception:
+            continue
+    return state
+
+
+def callback_states(root: BaseCallback | None) -> list[tuple[str, dict[str, Any]]]:
+    return [] if root is None else [(type(cb).__name__, _callback_state(cb)) for cb in flatten_callbacks(root)]
+
+
+def restore_callback_states(root: BaseCallback, states: list[tuple[str, dict[str, Any]]]) -> None:
+    callbacks = flatten_callbacks(root)
+    names = [type(callback).__name__ for callback in callbacks]
+    saved_names = [name for name, _ in states]
+    if names != saved_names:
+        raise ValueError(
+            f"The callbacks given to resume ({names}) are not those of the checkpointed run ({saved_names}): "
+            "pass the same callbacks, in the same order."
+        )
+    for callback, (_, state) in zip(callbacks, states, strict=True):
+        for name, (kind, value) in state.items():
+            if kind == "vec_env":
+                if not restore_vec_env_state(getattr(callback, name), value):
+                    message = f"{type(callback).__name__}.{name} could not be restored; it continues as new."
+                    warnings.warn(message, stacklevel=2)
+            else:
+                setattr(callback, name, cloudpickle.loads(value))
+
+
+class _RestoreCallbacks(BaseCallback):
+    """First in a resumed run's callbacks: puts every other callback back into its checkpointed state once they
+    have been initialised (``_init_callback`` may reset what it builds)."""
+
+    def __init__(self, states: list[tuple[str, dict[str, Any]]]) -> None:
+        super().__init__()
+        self.states: list[tuple[str, dict[str, Any]]] | None = states
+
+    def _on_training_start(self) -> None:
+        if self.states is not None:
+            restore_callback_states(self.locals.get("callback", self), self.states)
+            self.states = None
+
+    def _on_step(self) -> bool:
+        return True
+
+
+# Writing and finding checkpoints
+def save_checkpoint(model: BaseAlgorithm, path: str, callback: BaseCallback | None = None) -> None:
+    """Write a checkpoint folder at ``path`` (replacing an older one atomically). ``callback``: the run's callback
+    tree, whose state is saved too (during ``learn()`` that is what :class:`ResumableCheckpointCallback` passes)."""
+    path = os.path.abspath(path)
+    parent = os.path.dirname(path)
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix=".checkpoint-", dir=parent)
     try:
         model.save(os.path.join(tmp, "model.zip"))
         model.save_replay_buffer(os.path.join(tmp, "replay_buffer.pkl"))  # type: ignore[attr-defined]
-        env_bytes = None
-        try:
-            env_bytes = cloudpickle.dumps(model.get_env())
-        except Exception as error:  # an env with open files or C handles: resumed runs start new episodes
-            message = f"The training env could not be pickled ({error}); a resumed run starts with a reset env."
-            warnings.warn(message, stacklevel=2)
+        env = model.get_env()
+        state = {
+            "version": FORMAT_VERSION,
+            "rng": _rng_states(model),
+            "env": None if env is None else vec_env_state(env),
+            "callbacks": callback_states(callback),
+            "logger_dir": model.logger.get_dir() if model._logger is not None else None,  # type: ignore[attr-defined]
+            "num_timesteps": model.num_timesteps,
+            "total_timesteps": model._total_timesteps,
+        }
         with open(os.path.join(tmp, "state.pkl"), "wb") as file:
-            pickle.dump({"rng": _rng_states(model), "env": env_bytes}, file)
+            pickle.dump(state, file)
+            file.flush()
+            os.fsync(file.fileno())
         old = path + ".old"
         if os.path.exists(path):
             os.replace(path, old)
@@ -73,19 +296,149 @@ def save_checkpoint(model: BaseAlgorithm, path: str) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def list_checkpoints(save_path: str) -> list[tuple[int, str]]:
+    """(steps, folder) of the complete checkpoints in ``save_path``, oldest first."""
+    found = []
+    for folder in glob.glob(os.path.join(glob.escape(save_path), "*_steps")):
+        match = CHECKPOINT_NAME.match(os.path.basename(folder))
+        if match and os.path.exists(os.path.join(folder, "state.pkl")):
+            found.append((int(match["steps"]), folder))
+    return sorted(found)
+
+
+def latest_checkpoint(path: str) -> str | None:
+    """``path`` itself if it is a checkpoint, else the newest checkpoint inside it (None: there is none)."""
+    if os.path.exists(os.path.join(path, "state.pkl")):
+        return path
+    found = list_checkpoints(path)
+    return found[-1][1] if found else None
+
+
 def load_checkpoint(
     cls: type[SelfAlgorithm], path: str, env: GymEnv | None = None, device: th.device | str = "auto"
 ) -> SelfAlgorithm:
     """
-    Load a checkpoint written by ``save_checkpoint``. With ``env=None`` the saved env is restored and training
-    continues where it stopped (``learn(..., reset_num_timesteps=False)``); with another env it is reset.
+    Load a checkpoint: ``path`` is one checkpoint folder, or a folder of them (the newest is taken). With
+    ``env=None`` the saved env is rebuilt from the checkpoint; with an env (a fresh one of the same make, as a
+    resumed script creates it) that env is put back into the saved state. Continue with :func:`resume_learning`.
     """
-    with open(os.path.join(path, "state.pkl"), "rb") as file:
+    found = latest_checkpoint(path)
+    if found is None:
+        raise FileNotFoundError(f"No checkpoint in {path}")
+    with open(os.path.join(found, "state.pkl"), "rb") as file:
         state = pickle.load(file)
-    restored_env = env is None and state["env"] is not None
-    if restored_env:
-        env = cloudpickle.loads(state["env"])
-    model = cls.load(os.path.join(path, "model.zip"), env=env, device=device, force_reset=not restored_env)
-    model.load_replay_buffer(os.path.join(path, "replay_buffer.pkl"))  # type: ignore[attr-defined]
+    saved_env = state.get("env")
+    if isinstance(saved_env, bytes):  # the format of version 0.2.0: the whole VecEnv, pickled
+        saved_env = {"pickled": saved_env}
+    if env is None and saved_env is not None:
+        env = cloudpickle.loads(saved_env["pickled"]) if "pickled" in saved_env else _rebuild_env(saved_env)
+        restored = True
+    else:
+        restored = False
+    model = cls.load(os.path.join(found, "model.zip"), env=env, device=device, force_reset=False)
+    model.load_replay_buffer(os.path.join(found, "replay_buffer.pkl"))  # type: ignore[attr-defined]
+    if env is not None and not restored:
+        model_env = model.get_env()
+        assert model_env is not None
+        restored = saved_env is not None and "pickled" not in saved_env and restore_vec_env_state(model_env, saved_env)
+        if not restored:
+            warnings.warn("The env's state was not restored: the run continues from reset envs.", stacklevel=2)
+    if not restored:
+        model._last_obs = None  # type: ignore[assignment]  # start new episodes: learn() resets the env
     _set_rng_states(model, state["rng"])
+    model._checkpoint_state = state  # type: ignore[attr-defined]  # read by resume_learning
+    model._checkpoint_path = found  # type: ignore[attr-defined]
     return model
+
+
+def _constant(env: gym.Env) -> Callable[[], gym.Env]:
+    return lambda: env
+
+
+def _rebuild_env(saved: dict[str, Any]) -> VecEnv:
+    envs = [cloudpickle.loads(sub["env"]) for sub in saved["sub_envs"]]
+    venv = DummyVecEnv([_constant(env) for env in envs])
+    vars(venv).update({name: cloudpickle.loads(value) for name, value in saved["base"].items()})
+    if saved["layers"]:
+        raise ValueError("This checkpoint's env has VecEnv wrappers: pass env= (a fresh env of the same make)")
+    return venv
+
+
+def _continued_logger(folder: str, verbose: int, step: int) -> Logger:
+    """The run's logger again, in its own folder; tensorboard hides what the killed run wrote after ``step``."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    tensorboard = TensorBoardOutputFormat.__new__(TensorBoardOutputFormat)  # its writer, with purge_step
+    tensorboard.writer = SummaryWriter(log_dir=folder, purge_step=step)
+    tensorboard._is_closed = False
+    outputs: list[KVWriter] = [tensorboard]
+    if verbose >= 1:
+        outputs.insert(0, make_output_format("stdout", folder))
+    return Logger(folder=folder, output_formats=outputs)
+
+
+def resume_learning(
+    model: SelfAlgorithm, callback: MaybeCallback = None, log_interval: int = 4, progress_bar: bool = False, **kwargs: Any
+) -> SelfAlgorithm:
+    """
+    Continue a run loaded by :func:`load_checkpoint` to its original budget. ``callback``: the same callbacks as
+    the run had (new objects, built as the original script built them): their checkpointed state is restored.
+    """
+    state = getattr(model, "_checkpoint_state", None)
+    if state is None:
+        raise ValueError("resume_learning continues a model returned by load_checkpoint")
+    remaining = int(state["total_timesteps"] - model.num_timesteps)
+    callbacks = callback if isinstance(callback, list) else ([] if callback is None else [callback])
+    folder, tensorboard_log = state.get("logger_dir"), getattr(model, "tensorboard_log", None)
+    if folder and tensorboard_log and os.path.abspath(folder).startswith(os.path.abspath(tensorboard_log)):
+        model.set_logger(_continued_logger(folder, model.verbose, model.num_timesteps))  # the same tensorboard run
+    model._checkpoint_state = None  # type: ignore[attr-defined]
+    if remaining <= 0:
+        return model
+    return model.learn(  # type: ignore[return-value]
+        remaining,
+        callback=[_RestoreCallbacks(state.get("callbacks", [])), *callbacks],
+        log_interval=log_interval,
+        reset_num_timesteps=False,
+        progress_bar=progress_bar,
+        **kwargs,
+    )
+
+
+class ResumableCheckpointCallback(BaseCallback):
+    """
+    Save a resumable checkpoint every ``save_freq`` env steps (all envs counted, as ``num_timesteps``) into
+    ``save_path/<name_prefix>_<steps>_steps``, keeping the newest ``keep``. Put it first among the callbacks.
+    Resume with ``Algo.load_checkpoint(save_path, env=...)`` and ``resume_learning(model, callback=[...])``.
+    """
+
+    def __init__(self, save_freq: int, save_path: str, name_prefix: str = "checkpoint", keep: int = 2, verbose: int = 0):
+        super().__init__(verbose)
+        if save_freq <= 0 or keep < 1:
+            raise ValueError(f"save_freq must be > 0 and keep >= 1, got {save_freq} and {keep}")
+        self.save_freq, self.save_path, self.name_prefix, self.keep = save_freq, save_path, name_prefix, keep
+        self.last_checkpoint_step: int | None = None
+
+    def _init_callback(self) -> None:
+        os.makedirs(self.save_path, exist_ok=True)
+        for stale in glob.glob(os.path.join(glob.escape(self.save_path), ".checkpoint-*")):
+            shutil.rmtree(stale, ignore_errors=True)  # a write that a kill interrupted
+
+    def _on_training_start(self) -> None:
+        if self.last_checkpoint_step is None:
+            self.last_checkpoint_step = self.model.num_timesteps
+
+    def _on_rollout_start(self) -> None:
+        assert self.last_checkpoint_step is not None
+        steps = self.model.num_timesteps
+        if steps - self.last_checkpoint_step >= self.save_freq and steps < self.model._total_timesteps:
+            self.last_checkpoint_step = steps
+            path = os.path.join(self.save_path, f"{self.name_prefix}_{steps}_steps")
+            save_checkpoint(self.model, path, callback=self.locals.get("callback", self))
+            for _, old in list_checkpoints(self.save_path)[: -self.keep]:
+                shutil.rmtree(old, ignore_errors=True)
+            if self.verbose >= 1:
+                print(f"Saving checkpoint to {path}")
+
+    def _on_step(self) -> bool:
+        return True

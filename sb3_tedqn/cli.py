@@ -34,7 +34,13 @@ Flags of sb3-tedqn (on top of rl_zoo3's, below):
 Without -conf, hyperparameters come from this package's files, checked (with -params) before training starts.
 """
     for command, zoo, extra in [
-        ("train", "train", ""),
+        (
+            "train",
+            "train",
+            "\n  --checkpoint-freq N   every N env steps, a checkpoint that resumes exactly (<run folder>/checkpoints)"
+            "\n  --resume              continue the newest unfinished run of --algo / --env under -f from its last"
+            "\n                        checkpoint, into the same folder (non-zero exit when there is none)",
+        ),
         ("tune", "train -optimize", "\n  (-optimize is added for you; --n-trials, --storage, --study-name as in rl_zoo3)"),
         ("enjoy", "enjoy", "\n  (enjoy reads the saved model: --setting is not needed)"),
     ]
@@ -88,11 +94,30 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
     return rest
 
 
-def _run_zoo_train(argv: list[str]) -> None:
-    from rl_zoo3.train import train
+def _pop_resume_flags(argv: list[str]) -> tuple[int, bool, list[str]]:
+    """``--checkpoint-freq N`` and ``--resume`` are ours, not the zoo's."""
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--checkpoint-freq", type=int, default=0)
+    parser.add_argument("--resume", action="store_true")
+    known, rest = parser.parse_known_args(argv)
+    if known.checkpoint_freq < 0:
+        raise HyperparameterError(f"--checkpoint-freq must be >= 0, got {known.checkpoint_freq}")
+    return known.checkpoint_freq, known.resume, rest
 
+
+def _run_zoo_train(argv: list[str], checkpoint_freq: int = 0, resume: bool = False) -> None:
+    import rl_zoo3.train
+
+    from sb3_tedqn.zoo.resume import NothingToResume, resumable_manager
+
+    if checkpoint_freq or resume:
+        rl_zoo3.train.ExperimentManager = resumable_manager(checkpoint_freq, resume)  # type: ignore[misc]
     sys.argv = ["sb3-tedqn train", *argv]
-    train()
+    try:
+        rl_zoo3.train.train()
+    except NothingToResume as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(1)
 
 
 def _run_zoo_enjoy(argv: list[str]) -> None:
@@ -123,7 +148,10 @@ def main(argv: Sequence[str] | None = None) -> None:
             return
         if command == "tune" and "-optimize" not in rest and "--optimize-hyperparameters" not in rest:
             rest = [*rest, "-optimize"]
-        _run_zoo_train(prepare_train_argv(rest))
+        checkpoint_freq, resume, rest = _pop_resume_flags(rest)
+        if resume and command == "tune":
+            raise HyperparameterError("--resume continues a training run; tune runs are resumed through optuna's --storage")
+        _run_zoo_train(prepare_train_argv(rest), checkpoint_freq, resume)
     except HyperparameterError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -488,17 +488,26 @@ class TEDQN(SB3DQN):
         ]
 
     # Checkpoints that resume exactly (see sb3_tedqn.checkpoint)
-    def save_checkpoint(self, path: str) -> None:
-        """Save the model, its replay buffer, every RNG state and (when picklable) the env, to resume exactly."""
+    def save_checkpoint(self, path: str, callback: BaseCallback | None = None) -> None:
+        """Save the model, its replay buffer, every RNG state, the env's state and ``callback``'s, to resume exactly."""
         from sb3_tedqn.checkpoint import save_checkpoint
 
-        save_checkpoint(self, path)
+        save_checkpoint(self, path, callback=callback)
 
     @classmethod
     def load_checkpoint(
         cls: type[SelfTEDQN], path: str, env: GymEnv | None = None, device: th.device | str = "auto"
     ) -> SelfTEDQN:
-        """Load what ``save_checkpoint`` wrote; with ``env=None`` the saved env (if any) is restored."""
+        """Load a checkpoint (a checkpoint folder, or a folder of them: the newest); with ``env=None`` the saved
+        env is rebuilt, else ``env`` (a fresh one of the same make) is put back into the saved state."""
         from sb3_tedqn.checkpoint import load_checkpoint
 
         return load_checkpoint(cls, path, env=env, device=device)
+
+    def resume(
+        self: SelfTEDQN, callback: MaybeCallback = None, log_interval: int = 4, progress_bar: bool = False
+    ) -> SelfTEDQN:
+        """Continue a run loaded by ``load_checkpoint`` to its original budget, with the same callbacks as it had."""
+        from sb3_tedqn.checkpoint import resume_learning
+
+        return resume_learning(self, callback=callback, log_interval=log_interval, progress_bar=progress_bar)

@@ -37,6 +37,13 @@ def _parser() -> argparse.ArgumentParser:
     budget.add_argument("-n", "--n-timesteps", type=int, default=None, help=f"steps per run (default {QUICK_TIMESTEPS})")
     budget.add_argument("--full", action="store_true", help="the hyperparameter file's own budget (n_timesteps)")
     compare.add_argument("--workers", type=int, default=2, help="parallel runs")
+    compare.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=None,
+        help="env steps between a run's checkpoints (default: a tenth of its budget; 0: none). "
+        "An unfinished run resumes from its last checkpoint",
+    )
     compare.add_argument("--conf-dir", default=None, help="a folder of <algo>.yml hyperparameter files")
     compare.add_argument("--setting", default=None, help="use the entries <setting>/<env> (e.g. paper)")
     compare.add_argument("--eval-freq", type=int, default=None, help="evaluate every N steps (default: budget / 20)")
@@ -85,7 +92,7 @@ def main(argv: Sequence[str]) -> None:
     grid = GridSpec(
         env=args.env, algos=tuple(args.algos), seeds=seeds, n_timesteps=n_timesteps, setting=args.setting,
         conf_dir=args.conf_dir, eval_freq=eval_freq, eval_episodes=args.eval_episodes, q_eval_freq=eval_freq,
-        params=tuple(args.hyperparams),
+        params=tuple(args.hyperparams), checkpoint_freq=args.checkpoint_freq,
     )  # fmt: skip
     out = args.out or f"runs/{args.env}"
     executor = ray_executor(args.address) if args.backend == "ray" else None

@@ -13,7 +13,10 @@ Layout of ``--out``::
         q_diagnostic.npz          the held-out Q / overestimation series
         status.json               written last: {"state": "done" | "failed", ...}
 
-A run counts as finished only once its ``status.json`` says ``done``; anything else is rerun from scratch.
+A run counts as finished only once its ``status.json`` says ``done``. Runs checkpoint every ``checkpoint_freq``
+env steps (default: a tenth of the budget) into ``logs/<algo>/<env>_1/checkpoints/``; an unfinished run is
+resumed from its newest checkpoint (the same final model as an uninterrupted run), or redone from scratch when
+it has none. A finished run's checkpoints are deleted.
 """
 
 import dataclasses
@@ -77,6 +80,7 @@ class GridSpec:
     eval_episodes: int = 10
     q_eval_freq: int = 2_000
     params: tuple[str, ...] = ()  # extra zoo `-params key:value` overrides, applied to every run
+    checkpoint_freq: int | None = None  # env steps between checkpoints (None: a tenth of the budget; 0: none)
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -116,15 +120,45 @@ def run_entry(grid: GridSpec, label: str, folder: str) -> dict[str, Any]:
     return entry
 
 
+def run_checkpoint(folder: Path) -> Path | None:
+    """The newest checkpoint of an unfinished run's folder, if it has one."""
+    from sb3_tedqn.checkpoint import latest_checkpoint
+
+    for checkpoints in sorted(folder.glob("logs/*/*/checkpoints")):
+        found = latest_checkpoint(str(checkpoints))
+        if found is not None:
+            return Path(found)
+    return None
+
+
+def _die_with_parent() -> None:  # pragma: no cover (runs in the child)
+    """A training process that outlives a killed grid would race the resumed one on its folder: on Linux it is
+    killed with its parent."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def execute_run(run: RunSpec) -> dict[str, Any]:
-    """Run one (algo, seed) through `sb3-tedqn train` in a subprocess; write its status last. Never raises."""
+    """
+    Run one (algo, seed) through `sb3-tedqn train` in a subprocess; write its status last. Never raises.
+    An unfinished run with a checkpoint is resumed from it (``--resume``); one without is redone from scratch.
+    """
     folder = Path(run.folder)
-    if folder.exists():
-        shutil.rmtree(folder)  # a run that did not finish is redone from scratch
-    folder.mkdir(parents=True)
+    checkpoint = run_checkpoint(folder) if folder.exists() else None
+    if folder.exists() and checkpoint is None:
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True, exist_ok=True)
     out = folder.parent.parent.parent
     conf = folder / "hyperparams.yml"
-    conf.write_text(yaml.safe_dump({run.grid.env: run_entry(run.grid, run.label, str(folder))}))
+    entry = run_entry(run.grid, run.label, str(folder))
+    conf.write_text(yaml.safe_dump({run.grid.env: entry}))
+    freq = run.grid.checkpoint_freq
+    freq = max(int(entry["n_timesteps"]) // 10, 1) if freq is None else freq
     command = [
         sys.executable, "-m", "sb3_tedqn", "train", "--algo", run.algo, "--env", run.grid.env, "--seed", str(run.seed),
         "-conf", str(conf), "-f", str(folder / "logs"), "-tb", str(out / "tb" / run.name),
@@ -133,14 +167,25 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
     ]  # fmt: skip
     if run.grid.params:
         command += ["-params", *run.grid.params]
+    if freq:
+        command += ["--checkpoint-freq", str(freq)]
+    if checkpoint is not None:
+        command += ["--resume"]
     start = time.time()
-    with open(folder / "train.log", "w") as log:
+    with open(folder / "train.log", "a" if checkpoint else "w") as log:
+        if checkpoint is not None:
+            print(f"== resumed from {checkpoint}", file=log, flush=True)
         code = subprocess.run(
-            command, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1")
-        ).returncode
+            command, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+        ).returncode  # fmt: skip
     status = {"state": "done" if code == 0 else "failed", "returncode": code, "seconds": time.time() - start,
               "log": str(folder / "train.log"), "algo": run.label, "seed": run.seed}  # fmt: skip
+    if checkpoint is not None:
+        status["resumed_from"] = checkpoint.name
     if code == 0:
+        for checkpoints in folder.glob("logs/*/*/checkpoints"):
+            shutil.rmtree(checkpoints, ignore_errors=True)  # the run is done: its final model is saved
         try:
             export_result(folder, run.algo, run.grid.env)
         except (OSError, ValueError, KeyError) as error:
@@ -215,8 +260,9 @@ def check_grid(grid: GridSpec, out: Path) -> None:
     spec_file = out / "grid.json"
     if spec_file.exists():
         saved = json.loads(spec_file.read_text())
-        same = {k: v for k, v in saved.items() if k not in ("algos", "seeds")}
-        mine = {k: v for k, v in grid.to_json().items() if k not in ("algos", "seeds")}
+        free = ("algos", "seeds", "checkpoint_freq")  # what a rerun may change: the results do not depend on it
+        same = {k: v for k, v in saved.items() if k not in free}
+        mine = {k: v for k, v in grid.to_json().items() if k not in free}
         if json.loads(json.dumps(mine)) != same:
             raise ValueError(f"{spec_file} describes another grid ({same}); use another --out or the same flags")
         merged = {  # a rerun may add algorithms or seeds; the order of first appearance is kept
@@ -316,7 +362,9 @@ def ray_executor(address: str | None) -> Executor:
         import ray
 
         ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)
-        remote = ray.remote(num_cpus=1)(execute_run)
+        # A task whose worker dies is retried (max_retries) and, since the run's folder holds its checkpoints,
+        # resumes from the last one: --out must be on a filesystem that every node of the cluster shares.
+        remote = ray.remote(num_cpus=1, max_retries=3)(execute_run)
         refs = {remote.remote(run): run for run in runs}
         progress.running = min(len(refs), workers)
         progress.line(f"submitted {len(refs)} runs to Ray")
