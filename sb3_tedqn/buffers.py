@@ -93,19 +93,23 @@ class _NextActionMixin:
     def _chain_cut(self, row: int, envs: np.ndarray) -> None:
         """The trajectory of ``envs`` was cut after ``row`` (no successor will come); a hook for subclasses."""
 
-    def _continues(self, obs: Any, prev: int) -> np.ndarray:
-        """[n_envs] bool: ``obs`` is the next observation stored for row ``prev`` of each env."""
+    def _continues(self, obs: Any, prev: int) -> "np.ndarray | bool":
+        """Whether ``obs`` is the next observation stored for row ``prev``: True for every env, else [n_envs] bool."""
         raise NotImplementedError
 
     def _link(self, obs: Any, action: np.ndarray) -> None:
         """Before row ``pos`` is written: give the previous row of each env its next action."""
         prev = (self.pos - 1) % self.buffer_size
-        if prev == self.pos or not self._awaiting.any():
+        if prev == self.pos:
             return
-        linked = self._awaiting & self._continues(obs, prev)
-        self.next_action_valid[prev] = linked
-        if self._records_cuts:
-            self._chain_cut(prev, self._awaiting & ~linked)
+        same = self._continues(obs, prev)
+        if same is True:  # the common case, one comparison of bytes: every env's trajectory goes on
+            self.next_action_valid[prev] = self._awaiting
+        else:
+            linked = self._awaiting & same
+            self.next_action_valid[prev] = linked
+            if self._records_cuts:
+                self._chain_cut(prev, self._awaiting & ~linked)
         # every env's: where the chain does not continue it is a placeholder (a valid action index), flagged invalid
         self.next_actions[prev] = action.reshape(self.n_envs, -1)
 
@@ -113,7 +117,11 @@ class _NextActionMixin:
         # the new row's next action is unknown until the next add (its next_actions slot holds an earlier,
         # valid action index: zeros at first, then whatever was written there)
         self.next_action_valid[(self.pos - 1) % self.buffer_size] = False
-        self._awaiting = ~np.asarray(done, dtype=bool).reshape(self.n_envs)
+        done = np.asarray(done)
+        if done.dtype == bool and done.shape == self._awaiting.shape:
+            np.logical_not(done, out=self._awaiting)
+        else:
+            self._awaiting = ~done.astype(bool).reshape(self.n_envs)
 
     def _next_action_fields(self, batch_inds: np.ndarray, env_indices: np.ndarray) -> tuple[th.Tensor, th.Tensor]:
         next_actions = th.as_tensor(self.next_actions[batch_inds, env_indices], device=self.device)  # type: ignore[attr-defined]
@@ -121,8 +129,13 @@ class _NextActionMixin:
         return next_actions, valid
 
 
-def _same_rows(stored: np.ndarray, obs: np.ndarray, n_envs: int) -> np.ndarray:
-    return (stored.reshape(n_envs, -1) == np.asarray(obs).reshape(n_envs, -1)).all(axis=1)
+def _same_rows(stored: np.ndarray, obs: np.ndarray, n_envs: int) -> "np.ndarray | bool":
+    """True where every env's row is equal (checked on the bytes first: one comparison), else [n_envs] bool."""
+    obs = np.asarray(obs)
+    if stored.dtype == obs.dtype and stored.tobytes() == obs.tobytes():
+        return True
+    same = (stored.reshape(n_envs, -1) == obs.reshape(n_envs, -1)).all(axis=1)
+    return True if same.all() else same
 
 
 class NextActionReplayBuffer(_NextActionMixin, ReplayBuffer):
@@ -132,7 +145,7 @@ class NextActionReplayBuffer(_NextActionMixin, ReplayBuffer):
     Sampling draws exactly the same random numbers as SB3's buffer.
     """
 
-    def _continues(self, obs: np.ndarray, prev: int) -> np.ndarray:
+    def _continues(self, obs: np.ndarray, prev: int) -> "np.ndarray | bool":
         stored = self.observations[self.pos] if self.optimize_memory_usage else self.next_observations[prev]
         return _same_rows(stored, obs, self.n_envs)
 
@@ -160,10 +173,12 @@ class NextActionReplayBuffer(_NextActionMixin, ReplayBuffer):
 class DictNextActionReplayBuffer(_NextActionMixin, DictReplayBuffer):
     """SB3's ``DictReplayBuffer`` (Dict observations) that also returns the next actions."""
 
-    def _continues(self, obs: dict[str, np.ndarray], prev: int) -> np.ndarray:  # type: ignore[override]
-        same = np.ones(self.n_envs, dtype=bool)
+    def _continues(self, obs: dict[str, np.ndarray], prev: int) -> "np.ndarray | bool":  # type: ignore[override]
+        same: np.ndarray | bool = True
         for key, stored in self.next_observations.items():
-            same &= _same_rows(stored[prev], obs[key], self.n_envs)
+            key_same = _same_rows(stored[prev], obs[key], self.n_envs)
+            if key_same is not True:
+                same = key_same if same is True else same & key_same
         return same
 
     def _get_samples(  # type: ignore[override]
@@ -201,7 +216,7 @@ class NStepNextActionReplayBuffer(_NextActionMixin, NStepReplayBuffer):
     def _chain_cut(self, row: int, envs: np.ndarray) -> None:
         self.timeouts[row, envs] = 1.0  # stored as a truncation: SB3's n-step window ends there
 
-    def _continues(self, obs: np.ndarray, prev: int) -> np.ndarray:
+    def _continues(self, obs: np.ndarray, prev: int) -> "np.ndarray | bool":
         return _same_rows(self.next_observations[prev], obs, self.n_envs)
 
     def _window_ends(self, batch_inds: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
@@ -229,7 +244,7 @@ class NextActionHerReplayBuffer(_NextActionMixin, HerReplayBuffer):
 
     _sampled: list[tuple[np.ndarray, np.ndarray]]
 
-    def _continues(self, obs: dict[str, np.ndarray], prev: int) -> np.ndarray:  # type: ignore[override]
+    def _continues(self, obs: dict[str, np.ndarray], prev: int) -> "np.ndarray | bool":  # type: ignore[override]
         return DictNextActionReplayBuffer._continues(self, obs, prev)  # type: ignore[arg-type]
 
     def _get_real_samples(self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None) -> Any:
