@@ -77,12 +77,13 @@ def main() -> None:
         finally:
             shutil.rmtree(folder)
         rows.append((plain, timed, saving, size))
-        print(f"repeat {repeat}: without {plain:.1f} s, with {timed:.1f} s (ratio {timed / plain:.3f}); writing the "
-              f"10 checkpoints took {saving:.2f} s = {saving / plain:.1%} of the run; one checkpoint {size / 1e6:.1f} MB")  # fmt: skip
+        print(f"repeat {repeat}: without {plain:.1f} s, with {timed:.1f} s (ratio {timed / plain:.3f}); writing "
+              f"the 10 checkpoints took {saving:.2f} s = {saving / plain:.1%} of the run; one checkpoint "
+              f"{size / 1e6:.1f} MB", flush=True)  # fmt: skip
     saving_share = max(saving / plain for plain, _, saving, _ in rows)
     print(f"{args.algo} on {args.env}: checkpoint writing at most {saving_share:.1%} of the run's wall time")
     if args.buffer_size:
-        budget, kwargs = model_kwargs(args.algo, args.env)
+        _, kwargs = model_kwargs(args.algo, args.env)
         kwargs["buffer_size"] = args.buffer_size
         model = ALGOS[args.algo](env=args.env, seed=0, **kwargs)
         model.learn(1_000)
