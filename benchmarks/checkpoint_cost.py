@@ -4,8 +4,8 @@ What resumable checkpoints cost: wall time of a whole run with and without them,
     python benchmarks/checkpoint_cost.py                     # CartPole-v1, the package's entry, full budget
     python benchmarks/checkpoint_cost.py --env Acrobot-v1 --repeats 1
 
-For each repeat, the same run (same seed) twice, interleaved: without checkpoints, and with one every tenth of
-the budget (the default of ``sb3-tedqn compare``). Printed: each run's wall time, the time spent writing
+For each repeat, the same run (same seed) twice, in alternating order: without checkpoints, and with one every
+tenth of the budget (the default of ``sb3-tedqn compare``). Printed: each run's wall time, the time spent writing
 checkpoints, their ratio to the run without them, and one checkpoint's size. ``--buffer-size`` also writes one
 checkpoint of a model with a replay buffer of that size (1M: SB3's default) and reports its size and write time.
 """
@@ -70,10 +70,13 @@ def main() -> None:
     th.set_num_threads(1)
     rows = []
     for repeat in range(args.repeats):
-        plain, _, _ = one_run(args.algo, args.env, repeat, None)
         folder = tempfile.mkdtemp(prefix="ckpt-cost-")
-        try:
+        try:  # alternate which of the two runs goes first, so that a change of the machine's load evens out
+            if repeat % 2 == 0:
+                plain, _, _ = one_run(args.algo, args.env, repeat, None)
             timed, saving, size = one_run(args.algo, args.env, repeat, folder)
+            if repeat % 2 == 1:
+                plain, _, _ = one_run(args.algo, args.env, repeat, None)
         finally:
             shutil.rmtree(folder)
         rows.append((plain, timed, saving, size))
@@ -81,7 +84,9 @@ def main() -> None:
               f"the 10 checkpoints took {saving:.2f} s = {saving / plain:.1%} of the run; one checkpoint "
               f"{size / 1e6:.1f} MB", flush=True)  # fmt: skip
     saving_share = max(saving / plain for plain, _, saving, _ in rows)
-    print(f"{args.algo} on {args.env}: checkpoint writing at most {saving_share:.1%} of the run's wall time")
+    total_plain, total_timed = sum(row[0] for row in rows), sum(row[1] for row in rows)
+    print(f"{args.algo} on {args.env}: checkpoint writing at most {saving_share:.1%} of the run's wall time; "
+          f"whole runs with / without checkpoints, summed over repeats: {total_timed / total_plain:.3f}")  # fmt: skip
     if args.buffer_size:
         _, kwargs = model_kwargs(args.algo, args.env)
         kwargs["buffer_size"] = args.buffer_size

@@ -110,11 +110,16 @@ def _sub_env_state(env: gym.Env) -> dict[str, Any]:
     finally:
         for monitor, writer in zip(monitors, writers, strict=True):
             monitor.results_writer = writer
-    return {"env": pickled, "monitor_files": files}
+    # an emulator pickles as a new one (ale_py's AtariEnv): its own state, RNG included, goes beside it
+    clone = getattr(env.unwrapped, "clone_state", None)
+    emulator = cloudpickle.dumps(clone(include_rng=True)) if callable(clone) else None
+    return {"env": pickled, "monitor_files": files, "emulator": emulator}
 
 
 def _restore_sub_env(old: gym.Env, state: dict[str, Any]) -> gym.Env:
     new = cloudpickle.loads(state["env"])
+    if state.get("emulator") is not None:
+        new.unwrapped.restore_state(cloudpickle.loads(state["emulator"]))
     for old_monitor, new_monitor, text in zip(_monitors(old), _monitors(new), state["monitor_files"], strict=True):
         writer, old_monitor.results_writer = old_monitor.results_writer, None
         new_monitor.results_writer = writer
@@ -336,7 +341,8 @@ def load_checkpoint(
     else:
         restored = False
     model = cls.load(os.path.join(found, "model.zip"), env=env, device=device, force_reset=False)
-    model.load_replay_buffer(os.path.join(found, "replay_buffer.pkl"))  # type: ignore[attr-defined]
+    # the episode in progress goes on: HER must not truncate it
+    model.load_replay_buffer(os.path.join(found, "replay_buffer.pkl"), truncate_last_traj=False)  # type: ignore[attr-defined]
     if env is not None and not restored:
         model_env = model.get_env()
         assert model_env is not None

@@ -210,3 +210,135 @@ def test_a_killed_grid_resumes_its_unfinished_runs_from_their_checkpoints(tmp_pa
         assert _different_tensors(full / model, run / model) == []
         assert (full / "result.json").read_text() == (run / "result.json").read_text()
         assert not list(run.glob("logs/*/*/checkpoints"))  # a finished run's checkpoints are deleted
+
+
+def test_ray_retries_a_run_whose_worker_died_and_the_retry_resumes(tmp_path):
+    """The Ray worker that runs a grid task is SIGKILLed (a preempted node): Ray retries the task, and the retry
+    resumes the run from its checkpoint, ending as the same run on the local backend."""
+    import threading
+
+    import psutil
+    import ray
+
+    from sb3_tedqn.compare.grid import GridSpec, ray_executor, run_grid
+
+    grid = GridSpec(env="CartPole-v1", algos=("tedqn",), seeds=(0,), n_timesteps=5_000, eval_freq=500,
+                    q_eval_freq=500, checkpoint_freq=500)  # fmt: skip
+    run_grid(grid, tmp_path / "local", workers=1, interval=1e9)
+    killed: list[int] = []
+
+    def kill_the_worker() -> None:
+        pattern = str(tmp_path / "ray" / "runs" / "tedqn" / "seed0" / "logs" / "*" / "*" / "checkpoints")
+        deadline = time.time() + 300
+        while _newest_step(pattern) < 0 and time.time() < deadline:
+            time.sleep(0.05)
+        for process in psutil.process_iter(["cmdline"]):
+            if "train" in (process.info["cmdline"] or []) and str(tmp_path / "ray") in " ".join(process.info["cmdline"]):
+                worker = process.parent()
+                killed.append(worker.pid)
+                worker.send_signal(signal.SIGKILL)
+                return
+
+    killer = threading.Thread(target=kill_the_worker)
+    killer.start()
+    try:
+        statuses = run_grid(grid, tmp_path / "ray", workers=1, executor=ray_executor(None), interval=1e9)
+    finally:
+        killer.join()
+        ray.shutdown()
+    assert killed, "no training process was found to kill"
+    assert statuses[0]["state"] == "done" and "resumed_from" in statuses[0], statuses
+    model = "runs/tedqn/seed0/logs/tedqn/CartPole-v1_1/CartPole-v1.zip"
+    assert _different_tensors(tmp_path / "local" / model, tmp_path / "ray" / model) == []
+
+
+def _bit_flipping_env():
+    from stable_baselines3.common.envs import BitFlippingEnv
+
+    return BitFlippingEnv(n_bits=4, continuous=False, max_steps=4)
+
+
+@pytest.mark.parametrize("case", ["n_steps", "vec_normalize", "her", "subproc"])
+def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
+    """Other buffers and env wrappers: an in-process resume from a mid-run checkpoint ends as the whole run
+    (and a SubprocVecEnv, which cannot be checkpointed, says so and differs)."""
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    from sb3_tedqn import TEDQN, ResumableCheckpointCallback
+
+    th.set_num_threads(1)
+
+    def make_env():
+        if case == "her":
+            return DummyVecEnv([_bit_flipping_env])
+        if case == "subproc":
+            return make_vec_env("CartPole-v1", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
+        env = make_vec_env("CartPole-v1", n_envs=2, seed=0)
+        return VecNormalize(env, norm_reward=True) if case == "vec_normalize" else env
+
+    kwargs: dict = dict(learning_starts=100, buffer_size=2_000, batch_size=32, target_update_interval=50,
+                        policy_kwargs=dict(net_arch=[16]), seed=0)  # fmt: skip
+    if case == "n_steps":
+        kwargs["n_steps"] = 3
+    if case == "her":
+        kwargs.update(replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=dict(n_sampled_goal=2))
+    policy = "MultiInputPolicy" if case == "her" else "MlpPolicy"
+    env = make_env()
+    full = TEDQN(policy, env, **kwargs)
+    full.learn(1_200)
+    env.close()
+    env = make_env()
+    run = TEDQN(policy, env, **kwargs)
+    run.learn(1_200, callback=ResumableCheckpointCallback(400, str(tmp_path)))
+    env.close()
+    env = make_env()
+    if case == "subproc":
+        with pytest.warns(UserWarning, match="cannot be checkpointed"):
+            run.save_checkpoint(str(tmp_path / "between"))
+        with pytest.warns(UserWarning, match="not restored"):
+            resumed = TEDQN.load_checkpoint(str(tmp_path), env=env)
+    else:
+        resumed = TEDQN.load_checkpoint(str(tmp_path), env=env)
+    assert 400 <= resumed.num_timesteps < 1_200
+    resumed.resume(callback=ResumableCheckpointCallback(400, str(tmp_path)))
+    env.close()
+    same = [th.equal(a, b) for a, b in zip(full.policy.state_dict().values(), resumed.policy.state_dict().values())]
+    assert all(same) == (case != "subproc")
+
+
+def test_an_atari_env_is_restored_mid_episode():
+    """ALE pickles as a new emulator: the checkpoint carries its state (RNG included). Control: without it, the
+    restored env's frames differ."""
+    import ale_py
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_atari_env
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    from sb3_tedqn.checkpoint import restore_vec_env_state, vec_env_state
+
+    gym.register_envs(ale_py)
+
+    def make():
+        env = VecFrameStack(make_atari_env("PongNoFrameskip-v4", n_envs=1, seed=0), 4)
+        env.reset()
+        return env
+
+    def frames(env):
+        return [env.step(np.array([step % 6]))[0].copy() for step in range(200)]
+
+    env = make()
+    for step in range(60):
+        env.step(np.array([step % 4]))
+    state = vec_env_state(env)
+    assert state is not None
+    expected = frames(env)
+    restored = make()
+    assert restore_vec_env_state(restored, state)
+    assert all(np.array_equal(a, b) for a, b in zip(expected, frames(restored), strict=True))
+    for sub_env in state["sub_envs"]:
+        sub_env["emulator"] = None
+    control = make()
+    assert restore_vec_env_state(control, state)
+    assert not all(np.array_equal(a, b) for a, b in zip(expected, frames(control), strict=True))
