@@ -304,7 +304,9 @@ def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
     assert 400 <= resumed.num_timesteps < 1_200
     resumed.resume(callback=ResumableCheckpointCallback(400, str(tmp_path)))
     env.close()
-    same = [th.equal(a, b) for a, b in zip(full.policy.state_dict().values(), resumed.policy.state_dict().values())]
+    same = [
+        th.equal(a, b) for a, b in zip(full.policy.state_dict().values(), resumed.policy.state_dict().values(), strict=True)
+    ]
     assert all(same) == (case != "subproc")
 
 
