@@ -35,11 +35,13 @@ def _newest_step(pattern: str) -> int:
     return max(steps, default=-1)
 
 
-def _kill_after_a_new_checkpoint(process: subprocess.Popen, pattern: str, rng: random.Random, timeout=120) -> bool:
-    """Wait for a checkpoint newer than the ones there now, then SIGKILL at a random moment after it.
-    False: the process ended first."""
+def _kill_after_a_new_checkpoint(
+    process: subprocess.Popen, pattern: str, rng: random.Random, timeout: float = 120, min_step: int = 0
+) -> bool:
+    """Wait for a checkpoint newer than the ones there now (and at ``min_step`` or later), then SIGKILL at a
+    random moment after it. False: the process ended first."""
     before, deadline = _newest_step(pattern), time.time() + timeout
-    while _newest_step(pattern) <= before:
+    while _newest_step(pattern) <= before or _newest_step(pattern) < min_step:
         if process.poll() is not None:
             return False
         assert time.time() < deadline, "no checkpoint was written"
@@ -101,8 +103,8 @@ def test_a_run_killed_three_times_ends_as_the_uninterrupted_run(uninterrupted, t
 
 
 def _killed_once(folder: Path, rng: random.Random) -> Path:
-    """A run killed after a checkpoint; returns its newest checkpoint's state.pkl."""
-    assert _kill_after_a_new_checkpoint(_python_run("run", folder), str(folder / "checkpoints"), rng)
+    """A run killed after a checkpoint taken after the first evaluations; returns that checkpoint's state.pkl."""
+    assert _kill_after_a_new_checkpoint(_python_run("run", folder), str(folder / "checkpoints"), rng, min_step=1_600)
     return Path(list_checkpoints(str(folder / "checkpoints"))[-1][1]) / "state.pkl"
 
 
