@@ -166,6 +166,7 @@ def main() -> None:
     parser.add_argument("--learn-timesteps", type=int, default=20_000)
     parser.add_argument("--learn-rounds", type=int, default=3)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--learn-only", action="store_true", help="only the whole learn() comparison")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "train_step.json"))
     args = parser.parse_args()
     if args.quick:
@@ -176,7 +177,7 @@ def main() -> None:
                     "torch": th.__version__, "torch_threads": th.get_num_threads(), "device": args.device},
         "args": vars(args), "train_step": {}, "memory": {},
     }  # fmt: skip
-    for net_arch in ([64, 64], [256, 256]):
+    for net_arch in [] if args.learn_only else ([64, 64], [256, 256]):
         variants = make_variants(net_arch, args.ks, args.device, args.compiled_ks)
         fill_buffers(variants, 5_000)
         key = "x".join(map(str, net_arch))

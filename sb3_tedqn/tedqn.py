@@ -439,6 +439,36 @@ class TEDQN(SB3DQN):
             self.logger.record(f"train/target_{name}", value)
         self.logger.record("train/n_targets_held", len(present))
 
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """
+        DQN's ``predict``, with the same random draws (one ``np.random.rand()`` per call unless deterministic,
+        then the action space's samples) and the same greedy actions. A batch of Box or Discrete observations
+        (what the rollout passes, one per env) goes straight to the Q-network: SB3's generic ``policy.predict``
+        spends about half of the time of a rollout step on checks and conversions that such a batch does not need.
+        """
+        space = self.observation_space
+        if (
+            state is not None
+            or not isinstance(observation, np.ndarray)
+            or not isinstance(space, (spaces.Box, spaces.Discrete))
+            or observation.shape == space.shape
+            or observation.shape[1:] != space.shape
+        ):
+            return super().predict(observation, state, episode_start, deterministic)
+        if not deterministic and np.random.rand() < self.exploration_rate:
+            return np.array([self.action_space.sample() for _ in range(observation.shape[0])]), None
+        if self.policy.training:
+            self.policy.set_training_mode(False)
+        with th.no_grad():
+            actions = self.policy._predict(th.as_tensor(observation, device=self.device), deterministic=deterministic)
+        return actions.cpu().numpy().reshape(-1), None
+
     def learn(
         self: SelfTEDQN,
         total_timesteps: int,

@@ -1,5 +1,9 @@
 """With K = 1 and the max estimator, TEDQN must train exactly as stable_baselines3.DQN."""
 
+import contextlib
+from unittest import mock
+
+import numpy as np
 import pytest
 import torch as th
 from stable_baselines3 import DQN as SB3DQN
@@ -69,3 +73,46 @@ def test_equality_check_can_fail():
     model = DQN("MlpPolicy", "CartPole-v1", **{**KWARGS, "seed": 4}).learn(1_000)
     with pytest.raises(AssertionError):
         assert_same_parameters(model, reference)
+
+
+@pytest.mark.parametrize("case", ["box", "discrete", "image", "single", "dict"])
+def test_predict_fast_path_is_sb3s_predict(case):
+    """TEDQN.predict takes a shorter path for batches of Box / Discrete observations: the same actions and the
+    same random draws as SB3's DQN.predict on the same model, exploring or greedy, in train or eval mode."""
+    from gymnasium import spaces
+    from stable_baselines3.common.envs import FakeImageEnv, IdentityEnv
+
+    from sb3_tedqn import TEDQN
+    from tests.envs import DictObsEnv
+
+    if case == "image":
+        env, policy = FakeImageEnv(screen_height=36, screen_width=36, n_channels=1, discrete=True), "CnnPolicy"
+    elif case == "discrete":
+        env, policy = IdentityEnv(dim=5), "MlpPolicy"
+    elif case == "dict":
+        env, policy = DictObsEnv(), "MultiInputPolicy"
+    else:
+        env, policy = "CartPole-v1", "MlpPolicy"
+    kwargs = dict(policy_kwargs=dict(features_extractor_kwargs=dict(features_dim=16))) if case == "image" else {}
+    model = TEDQN(policy, env, n_targets=2, learning_starts=0, buffer_size=100, seed=0, **kwargs)
+    space = model.observation_space
+    for exploration_rate in (0.0, 0.5, 1.0):
+        model.exploration_rate = exploration_rate
+        for training in (False, True):
+            if isinstance(space, spaces.Dict):
+                obs = {key: np.stack([sub.sample() for _ in range(4)]) for key, sub in space.spaces.items()}
+            else:
+                batch = np.stack([space.sample() for _ in range(4)])
+                obs = batch[0] if case == "single" else batch
+            for deterministic in (False, True):
+                np.random.seed(1), model.action_space.seed(2), model.policy.set_training_mode(training)
+                # the check would pass trivially if the short path were not taken: SB3's predict must not run
+                fallback = mock.patch.object(SB3DQN, "predict", side_effect=AssertionError("SB3's predict ran"))
+                with fallback if case in ("box", "discrete", "image") else contextlib.nullcontext():
+                    fast, _ = model.predict(obs, deterministic=deterministic)
+                after_fast = (np.random.rand(), model.action_space.sample(), model.policy.training)
+                np.random.seed(1), model.action_space.seed(2), model.policy.set_training_mode(training)
+                reference, _ = SB3DQN.predict(model, obs, deterministic=deterministic)
+                after_reference = (np.random.rand(), model.action_space.sample(), model.policy.training)
+                assert fast.dtype == reference.dtype and fast.shape == reference.shape
+                assert np.array_equal(fast, reference) and after_fast == after_reference
