@@ -126,9 +126,9 @@ def time_train_steps(variants: dict[str, Any], rounds: int, steps: int) -> dict[
 
 
 def time_learn(
-    ks: list[int], timesteps: int, rounds: int, device: str = "cpu", compiled_ks: list[int] = ()
+    ks: list[int], timesteps: int, rounds: int, device: str = "cpu", compiled_ks: list[int] = (), **overrides: Any
 ) -> dict[str, dict[str, float]]:
-    hyper = {**zoo_cartpole(), "device": device}
+    hyper = {**zoo_cartpole(), "device": device, **overrides}
     builders = {"sb3_dqn": lambda: SB3DQN("MlpPolicy", "CartPole-v1", seed=0, **hyper)}
     builders["tedqn_k1_dqn"] = lambda: TEDQN("MlpPolicy", "CartPole-v1", n_targets=1, target_mix={"dqn": 1.0}, seed=0, **hyper)
     for k in ks:
@@ -167,6 +167,8 @@ def main() -> None:
     parser.add_argument("--learn-rounds", type=int, default=3)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--learn-only", action="store_true", help="only the whole learn() comparison")
+    parser.add_argument("--learn-target-update", type=int, default=None,
+                        help="target_update_interval of the learn() runs (default: the package entry's 100)")  # fmt: skip
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "train_step.json"))
     args = parser.parse_args()
     if args.quick:
@@ -193,9 +195,10 @@ def main() -> None:
             step = f"{row['us_per_step']:8.1f} us  x{row['ratio_to_sb3_dqn']:.3f} (of medians x{row['ratio_of_medians']:.3f})"
             step += f"  first call {row['first_call_s']:5.1f} s"
             print(f"  {name:16s} {step}   snapshots {mem['snapshot_bytes'] / 1024:8.1f} KiB  x{mem['ratio_to_sb3_dqn']:.1f}")
-    learn = time_learn(args.learn_ks, args.learn_timesteps, args.learn_rounds, args.device, args.compiled_ks)
+    overrides = {} if args.learn_target_update is None else {"target_update_interval": args.learn_target_update}
+    learn = time_learn(args.learn_ks, args.learn_timesteps, args.learn_rounds, args.device, args.compiled_ks, **overrides)
     result["learn"] = learn
-    print(f"\nlearn({args.learn_timesteps}) on CartPole-v1, zoo hyperparameters (median of {args.learn_rounds})")
+    print(f"\nlearn({args.learn_timesteps}) on CartPole-v1, zoo hyperparameters {overrides} (median of {args.learn_rounds})")
     for name, row in learn.items():
         print(f"  {name:16s} {row['wall_s']:7.2f} s  {row['steps_per_s']:7.0f} steps/s  x{row['ratio_to_sb3_dqn']:.3f}")
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
