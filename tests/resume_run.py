@@ -20,7 +20,7 @@ from sb3_tedqn import ALGOS
 from sb3_tedqn.callbacks import QDiagnosticCallback
 from sb3_tedqn.checkpoint import ResumableCheckpointCallback
 
-TOTAL_TIMESTEPS = 4_000
+TOTAL_TIMESTEPS = 8_000
 CHECKPOINT_FREQ = 400
 
 
