@@ -284,7 +284,7 @@ def save_checkpoint(model: BaseAlgorithm, path: str, callback: BaseCallback | No
             "rng": _rng_states(model),
             "env": None if env is None else vec_env_state(env),
             "callbacks": callback_states(callback),
-            "logger_dir": model.logger.get_dir() if model._logger is not None else None,  # type: ignore[attr-defined]
+            "logger_dir": logger.get_dir() if (logger := getattr(model, "_logger", None)) is not None else None,
             "num_timesteps": model.num_timesteps,
             "total_timesteps": model._total_timesteps,
         }

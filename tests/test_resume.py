@@ -346,3 +346,14 @@ def test_an_atari_env_is_restored_mid_episode():
     control = make()
     assert restore_vec_env_state(control, state)
     assert not all(np.array_equal(a, b) for a, b in zip(expected, frames(control), strict=True))
+
+
+def test_a_checkpoint_before_any_learn_loads(tmp_path):
+    from sb3_tedqn import TEDQN
+
+    model = TEDQN("MlpPolicy", "CartPole-v1", learning_starts=10, buffer_size=100)
+    model.save_checkpoint(str(tmp_path / "checkpoint_0_steps"))  # no logger exists yet
+    loaded = TEDQN.load_checkpoint(str(tmp_path))
+    assert loaded.num_timesteps == 0 and loaded.resume() is loaded  # nothing left of a budget of 0
+    with pytest.raises(FileNotFoundError, match="No checkpoint"):
+        TEDQN.load_checkpoint(str(tmp_path / "none"))
