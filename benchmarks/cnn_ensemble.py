@@ -8,6 +8,7 @@ The CnnPolicy ensemble on Atari-shaped input (84x84x4 uint8, batch 32, NatureCNN
 
     python benchmarks/cnn_ensemble.py
     python benchmarks/cnn_ensemble.py --ks 3 6 --rounds 5 --steps 10
+    python benchmarks/cnn_ensemble.py --compiled-ks 3       # also TEDQN K = 3 with compile_train_step=True
 
 Rounds alternate the order of the variants; printed: the median per call and its ratio to SB3's network.
 The hand-batched forward is checked against the vmap path (max abs difference) before it is timed.
@@ -56,6 +57,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--calls", type=int, default=5, help="forward calls per round")
     parser.add_argument("--steps", type=int, default=5, help="gradient steps per round")
+    parser.add_argument("--compiled-ks", type=int, nargs="*", default=[], help="K of compile_train_step=True variants")
     args = parser.parse_args()
     th.set_num_threads(1)
 
@@ -66,8 +68,14 @@ def main() -> None:
     models = {"sb3_dqn": SB3DQN("CnnPolicy", env(), **common)}
     for k in args.ks:
         models[f"tedqn_k{k}"] = TEDQN("CnnPolicy", env(), n_targets=k, target_update_interval=50, **common)
-    for model in models.values():
+    for k in args.compiled_ks:
+        models[f"tedqn_k{k}_compiled"] = TEDQN(
+            "CnnPolicy", env(), n_targets=k, target_update_interval=50, compile_train_step=True, **common
+        )
+    for name, model in models.items():
+        start = time.perf_counter()
         model.learn(400)  # fills the buffer; TEDQN's ensemble fills up (a snapshot every 50 steps)
+        print(f"{name}: learn(400) (about 100 gradient steps, the compilation included) {time.perf_counter() - start:.1f} s")
     obs = th.as_tensor(models["sb3_dqn"].replay_buffer.observations[:32, 0])
 
     forward = {"sb3_dqn target network": lambda: models["sb3_dqn"].q_net_target(obs)}
