@@ -184,6 +184,21 @@ def test_zoo_train_resume_continues_the_killed_run_into_its_folder(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] >= 2_500  # continued past the kills
 
 
+def test_zoo_resume_of_a_run_killed_before_its_first_checkpoint_starts_over(tmp_path):
+    process = _zoo(tmp_path)
+    run = tmp_path / "logs" / "tedqn" / "CartPole-v1_1"
+    deadline = time.time() + 120
+    while not run.exists():
+        assert process.poll() is None and time.time() < deadline, (tmp_path / "log.txt").read_text()
+        time.sleep(0.02)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert not list(run.glob("checkpoints/*_steps"))
+    assert _zoo(tmp_path, "--resume").wait() == 0, (tmp_path / "log.txt").read_text()
+    assert "the run starts over" in (tmp_path / "log.txt").read_text()
+    assert sorted(os.listdir(tmp_path / "logs" / "tedqn")) == ["CartPole-v1_1"] and (run / "CartPole-v1.zip").exists()
+
+
 def test_zoo_resume_with_nothing_to_resume_fails(tmp_path):
     process = _zoo(tmp_path, "--resume")
     assert process.wait() != 0
