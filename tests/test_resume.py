@@ -221,6 +221,7 @@ def test_a_killed_grid_resumes_its_unfinished_runs_from_their_checkpoints(tmp_pa
     statuses = [__import__("json").loads(p.read_text()) for p in sorted(out.glob("runs/*/seed0/status.json"))]
     assert all(status["state"] == "done" for status in statuses) and len(statuses) == 2
     assert any("resumed_from" in status for status in statuses), (tmp_path / "killed.txt").read_text()
+    assert "(resuming from checkpoint_" in (tmp_path / "killed.txt").read_text()  # the grid's progress says so
     for algo in ("tedqn", "dqn"):
         full, run = (tmp_path / "full" / "runs" / algo / "seed0"), (out / "runs" / algo / "seed0")
         model = f"logs/{algo}/CartPole-v1_1/CartPole-v1.zip"

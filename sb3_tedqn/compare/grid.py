@@ -315,9 +315,10 @@ def local_executor(runs: list[RunSpec], workers: int, progress: Progress) -> lis
         while queue or pending:
             while queue and len(pending) < workers:
                 run = queue.pop(0)
+                checkpoint = run_checkpoint(Path(run.folder))
                 pending[pool.submit(execute_run, run)] = run
                 progress.running = len(pending)
-                progress.line(f"started {run.name}")
+                progress.line(f"started {run.name}" + (f" (resuming from {checkpoint.name})" if checkpoint else ""))
             finished, _ = wait(list(pending), timeout=5, return_when=FIRST_COMPLETED)
             for future in finished:
                 run = pending.pop(future)
