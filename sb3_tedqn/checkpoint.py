@@ -180,15 +180,17 @@ def restore_vec_env_state(venv: VecEnv, state: dict[str, Any] | None) -> bool:
 _CALLBACK_SKIP = {"model", "training_env", "logger", "parent", "locals", "globals", "pbar"}
 
 
+def _callbacks_in(value: Any) -> list[BaseCallback]:
+    """The callbacks an attribute holds: itself, or the callbacks of a list / tuple."""
+    if isinstance(value, BaseCallback):
+        return [value]
+    if isinstance(value, (list, tuple)):
+        return [item for item in value if isinstance(item, BaseCallback)]
+    return []
+
+
 def _children(callback: BaseCallback) -> list[BaseCallback]:
-    children: list[BaseCallback] = []
-    for name in sorted(vars(callback)):
-        value = getattr(callback, name)
-        if isinstance(value, BaseCallback):
-            children.append(value)
-        elif isinstance(value, (list, tuple)) and any(isinstance(item, BaseCallback) for item in value):
-            children.extend(item for item in value if isinstance(item, BaseCallback))
-    return children
+    return [child for name in sorted(vars(callback)) for child in _callbacks_in(getattr(callback, name))]
 
 
 def flatten_callbacks(root: BaseCallback) -> list[BaseCallback]:
@@ -213,10 +215,8 @@ def flatten_callbacks(root: BaseCallback) -> list[BaseCallback]:
 def _callback_state(callback: BaseCallback) -> dict[str, Any]:
     state: dict[str, Any] = {}
     for name, value in vars(callback).items():
-        if name in _CALLBACK_SKIP or isinstance(value, (str, os.PathLike, BaseCallback, BaseAlgorithm, gym.Env)):
+        if name in _CALLBACK_SKIP or isinstance(value, (str, os.PathLike, BaseAlgorithm, gym.Env)) or _callbacks_in(value):
             continue  # paths come from the new callback; a plain gym.Env is the callback's own, reseeded copy
-        if isinstance(value, (list, tuple)) and any(isinstance(item, BaseCallback) for item in value):
-            continue
         if isinstance(value, VecEnv):
             state[name] = ("vec_env", vec_env_state(value))
             continue
@@ -285,9 +285,7 @@ def save_checkpoint(model: BaseAlgorithm, path: str, callback: BaseCallback | No
             "env": None if env is None else vec_env_state(env),
             "callbacks": callback_states(callback),
             "logger_dir": logger.get_dir() if (logger := getattr(model, "_logger", None)) is not None else None,
-            "num_timesteps": model.num_timesteps,
-            "total_timesteps": model._total_timesteps,
-        }
+        }  # the budget and the progress are in model.zip (_total_timesteps, num_timesteps)
         with open(os.path.join(tmp, "state.pkl"), "wb") as file:
             pickle.dump(state, file)
             file.flush()
@@ -353,7 +351,6 @@ def load_checkpoint(
         model._last_obs = None  # type: ignore[assignment]  # start new episodes: learn() resets the env
     _set_rng_states(model, state["rng"])
     model._checkpoint_state = state  # type: ignore[attr-defined]  # read by resume_learning
-    model._checkpoint_path = found  # type: ignore[attr-defined]
     return model
 
 
@@ -362,11 +359,10 @@ def _constant(env: gym.Env) -> Callable[[], gym.Env]:
 
 
 def _rebuild_env(saved: dict[str, Any]) -> VecEnv:
-    envs = [cloudpickle.loads(sub["env"]) for sub in saved["sub_envs"]]
-    venv = DummyVecEnv([_constant(env) for env in envs])
-    vars(venv).update({name: cloudpickle.loads(value) for name, value in saved["base"].items()})
     if saved["layers"]:
         raise ValueError("This checkpoint's env has VecEnv wrappers: pass env= (a fresh env of the same make)")
+    venv = DummyVecEnv([_constant(cloudpickle.loads(sub["env"])) for sub in saved["sub_envs"]])
+    vars(venv).update({name: cloudpickle.loads(value) for name, value in saved["base"].items()})
     return venv
 
 
@@ -393,7 +389,7 @@ def resume_learning(
     state = getattr(model, "_checkpoint_state", None)
     if state is None:
         raise ValueError("resume_learning continues a model returned by load_checkpoint")
-    remaining = int(state["total_timesteps"] - model.num_timesteps)
+    remaining = int(model._total_timesteps - model.num_timesteps)
     callbacks = callback if isinstance(callback, list) else ([] if callback is None else [callback])
     folder, tensorboard_log = state.get("logger_dir"), getattr(model, "tensorboard_log", None)
     if folder and tensorboard_log and os.path.abspath(folder).startswith(os.path.abspath(tensorboard_log)):
