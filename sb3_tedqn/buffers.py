@@ -124,8 +124,12 @@ class _NextActionMixin:
             self._awaiting = ~done.astype(bool).reshape(self.n_envs)
 
     def _next_action_fields(self, batch_inds: np.ndarray, env_indices: np.ndarray) -> tuple[th.Tensor, th.Tensor]:
-        next_actions = th.as_tensor(self.next_actions[batch_inds, env_indices], device=self.device)  # type: ignore[attr-defined]
-        valid = th.as_tensor(self.next_action_valid[batch_inds, env_indices].reshape(-1, 1), device=self.device)  # type: ignore[attr-defined]
+        # fancy indexing copies, so the tensors may share the gathered arrays' memory (from_numpy: no second copy)
+        next_actions = th.from_numpy(self.next_actions[batch_inds, env_indices])
+        valid = th.from_numpy(self.next_action_valid[batch_inds, env_indices].reshape(-1, 1))
+        device: th.device = self.device  # type: ignore[attr-defined]
+        if device.type != "cpu":
+            return next_actions.to(device), valid.to(device)
         return next_actions, valid
 
 
