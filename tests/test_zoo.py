@@ -6,6 +6,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+import gymnasium as gym
 import optuna
 import pytest
 import yaml
@@ -25,6 +26,15 @@ def cli(*args, cwd, check=True):
     if check and result.returncode != 0:
         raise AssertionError(f"exit {result.returncode}\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
     return result
+
+
+@pytest.mark.parametrize("env_id", ENVS)
+def test_every_entry_env_can_be_made(env_id):
+    """The envs of the package's entries exist after `make install` (LunarLander-v3: the box2d extra, pygame too)."""
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    env.close()
 
 
 def test_train_then_enjoy(tmp_path):
