@@ -276,3 +276,26 @@ def test_sweep_report_over_a_hyperparameter(tmp_path):
     # P(it > dqn at the same value): every tedqn@400 score (500) beats every dqn@400 score; none for dqn itself
     assert rows[("tedqn", 400)]["p_over_dqn"]["point"] == 1.0 and "p_over_dqn" not in rows[("dqn", 400)]
     assert (tmp_path / "sweep_target_update_interval.png").stat().st_size > 0
+
+
+def test_sweep_compares_with_a_reference_run_at_one_value(tmp_path):
+    """A sweep of a key DQN does not have (λ): every row is compared with DQN's one run, at the entry's value."""
+    from sb3_tedqn.compare.sweep import make_sweep_report
+
+    finals = {"dqn": [-120.0, -110.0, -130.0], "tedqn": [-200.0, -200.0, -190.0],
+              "tedqn@target_decay=0.5": [-100.0, -105.0, -140.0]}  # fmt: skip
+    (tmp_path / "grid.json").write_text(json.dumps({"env": "MountainCar-v0", "algos": list(finals), "seeds": [0, 1, 2]}))
+    for label in finals:
+        for seed in range(3):
+            folder = tmp_path / "runs" / label / f"seed{seed}"
+            folder.mkdir(parents=True)
+            (folder / "status.json").write_text(json.dumps({"state": "done"}))
+            result = {"timesteps": [1000], "episode_returns": [[finals[label][seed]]]}
+            (folder / "result.json").write_text(json.dumps(result))
+    make_sweep_report(tmp_path, "target_decay", 1.0, value_bound=0.0, reps=50)
+    rows = {(row["algo"], row["value"]): row for row in json.loads((tmp_path / "sweep_target_decay.json").read_text())}
+    assert set(rows) == {("dqn", 1.0), ("tedqn", 1.0), ("tedqn", 0.5)}
+    assert rows[("tedqn", 1.0)]["p_over_dqn"]["point"] == 0.0  # every tedqn score is below every dqn score
+    # tedqn@0.5 against dqn, pairs counted: -100 beats all 3, -105 beats all 3, -140 beats none: 6 / 9
+    assert rows[("tedqn", 0.5)]["p_over_dqn"]["point"] == pytest.approx(6 / 9)
+    assert "p_over_dqn" not in rows[("dqn", 1.0)]

@@ -48,15 +48,23 @@ def member_spreads(out: Path, grid: dict[str, Any]) -> dict[str, dict[str, float
 
 
 def _improvement_over(rows: list[dict[str, Any]], finals: dict[str, list[float]], reference: str, reps: int) -> None:
-    """Each row's P(it > ``reference`` at the same value) with its 95% CI (rliable), in place."""
+    """
+    Each row's P(it > ``reference`` at the same value) with its 95% CI (rliable), in place. Where the reference
+    was run at one value only (the swept key is not one of its own, e.g. DQN in a sweep of λ), every row is
+    compared with that run.
+    """
     from rliable import library as rly
     from rliable import metrics
 
     base = {row["value"]: row["label"] for row in rows if row["algo"] == reference}
+    only = next(iter(base.values())) if len(base) == 1 else None
     pairs = {
-        str(i): (np.asarray(finals[row["label"]]).reshape(-1, 1), np.asarray(finals[base[row["value"]]]).reshape(-1, 1))
+        str(i): (
+            np.asarray(finals[row["label"]]).reshape(-1, 1),
+            np.asarray(finals[base.get(row["value"], only)]).reshape(-1, 1),  # type: ignore[index]
+        )
         for i, row in enumerate(rows)
-        if row["algo"] != reference and row["value"] in base
+        if row["algo"] != reference and (row["value"] in base or only is not None)
     }
     if not pairs:
         return
@@ -141,7 +149,7 @@ def plot(rows: list[dict[str, Any]], key: str, path: Path) -> None:
         ax.set_xscale("log")
         ax.set_xticks(values, [f"{v:g}" for v in values])
         ax.minorticks_off()
-        ax.set_xlabel(f"{key} (env steps, log scale)")
+        ax.set_xlabel(f"{key} (log scale)")
         ax.grid(alpha=0.3)
     ax_score.set_ylabel("IQM final score (95% CI)")
     ax_div.set_ylabel("% of seeds with held-out max Q > bound")
