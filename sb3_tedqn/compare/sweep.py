@@ -56,16 +56,13 @@ def _improvement_over(rows: list[dict[str, Any]], finals: dict[str, list[float]]
     from rliable import library as rly
     from rliable import metrics
 
-    base = {row["value"]: row["label"] for row in rows if row["algo"] == reference}
+    base: dict[Any, str] = {row["value"]: row["label"] for row in rows if row["algo"] == reference}
     only = next(iter(base.values())) if len(base) == 1 else None
-    pairs = {
-        str(i): (
-            np.asarray(finals[row["label"]]).reshape(-1, 1),
-            np.asarray(finals[base.get(row["value"], only)]).reshape(-1, 1),  # type: ignore[index]
-        )
-        for i, row in enumerate(rows)
-        if row["algo"] != reference and (row["value"] in base or only is not None)
-    }
+    pairs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for i, row in enumerate(rows):
+        against = base.get(row["value"], only)
+        if row["algo"] != reference and against is not None:
+            pairs[str(i)] = (np.asarray(finals[row["label"]]).reshape(-1, 1), np.asarray(finals[against]).reshape(-1, 1))
     if not pairs:
         return
     np.random.seed(0)
