@@ -278,6 +278,24 @@ def test_sweep_report_over_a_hyperparameter(tmp_path):
     assert (tmp_path / "sweep_target_update_interval.png").stat().st_size > 0
 
 
+def test_member_spread_is_read_from_finished_runs_only(tmp_path):
+    """A running run's tensorboard log holds part of its run: it is not cached as the run's spread."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from sb3_tedqn.compare.sweep import member_spreads
+
+    grid = {"env": "MountainCar-v0", "algos": ["tedqn"], "seeds": [0, 1]}
+    for seed, state in [(0, "done"), (1, "running")]:
+        folder = tmp_path / "runs" / "tedqn" / f"seed{seed}"
+        folder.mkdir(parents=True)
+        (folder / "status.json").write_text(json.dumps({"state": state}))
+        with SummaryWriter(str(tmp_path / "tb" / f"tedqn_seed{seed}" / "TEDQN_1")) as writer:
+            for step, value in enumerate([0.1, 0.3]):
+                writer.add_scalar("train/member_spread", value, step)
+    assert member_spreads(tmp_path, grid) == {"tedqn": {"0": pytest.approx(0.2)}}
+    assert json.loads((tmp_path / "member_spread.json").read_text()) == {"tedqn": {"0": pytest.approx(0.2)}}
+
+
 def test_sweep_compares_with_a_reference_run_at_one_value(tmp_path):
     """A sweep of a key DQN does not have (λ): every row is compared with DQN's one run, at the entry's value."""
     from sb3_tedqn.compare.sweep import make_sweep_report

@@ -34,12 +34,17 @@ def _tensorboard_spread(out: Path, label: str, seed: int) -> float | None:
 
 
 def member_spreads(out: Path, grid: dict[str, Any]) -> dict[str, dict[str, float]]:
-    """label -> seed -> mean member spread over the run, from the tensorboard logs (cached in member_spread.json)."""
+    """
+    label -> seed -> mean member spread over the run, from the tensorboard logs of finished runs (cached in
+    member_spread.json; a run still running is read once it is done).
+    """
     cache = out / "member_spread.json"
     spreads: dict[str, dict[str, float]] = json.loads(cache.read_text()) if cache.exists() else {}
     for label in grid["algos"]:
         for seed in grid["seeds"]:
-            if str(seed) not in spreads.get(label, {}):
+            status = out / "runs" / label / f"seed{seed}" / "status.json"
+            finished = status.exists() and json.loads(status.read_text()).get("state") == "done"
+            if finished and str(seed) not in spreads.get(label, {}):  # a running run's log is not its whole run
                 value = _tensorboard_spread(out, label, seed)
                 if value is not None:
                     spreads.setdefault(label, {})[str(seed)] = value
