@@ -39,8 +39,8 @@ from sb3_tedqn.zoo import hyperparams_file
 
 env_id, variant, k, timesteps = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 entry = dict(yaml.safe_load(hyperparams_file("tedqn").read_text())[env_id])
-budget = timesteps or int(entry.pop("n_timesteps"))
-entry.pop("n_timesteps", None)
+n_timesteps = int(entry.pop("n_timesteps"))
+budget = timesteps or n_timesteps
 policy = entry.pop("policy")
 entry["policy_kwargs"] = eval(entry["policy_kwargs"])  # the package's own file
 ensemble = {name: entry.pop(name) for name in ("n_targets", "target_decay", "target_mix")}

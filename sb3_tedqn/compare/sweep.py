@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_tedqn.compare.grid import parse_label
+from sb3_tedqn.compare.grid import parse_label, run_status
 from sb3_tedqn.compare.report import collect, interval_estimates, q_summary, summarise
 
 
@@ -42,8 +42,7 @@ def member_spreads(out: Path, grid: dict[str, Any]) -> dict[str, dict[str, float
     spreads: dict[str, dict[str, float]] = json.loads(cache.read_text()) if cache.exists() else {}
     for label in grid["algos"]:
         for seed in grid["seeds"]:
-            status = out / "runs" / label / f"seed{seed}" / "status.json"
-            finished = status.exists() and json.loads(status.read_text()).get("state") == "done"
+            finished = (run_status(out / "runs" / label / f"seed{seed}") or {}).get("state") == "done"
             if finished and str(seed) not in spreads.get(label, {}):  # a running run's log is not its whole run
                 value = _tensorboard_spread(out, label, seed)
                 if value is not None:
