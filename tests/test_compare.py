@@ -45,6 +45,17 @@ def test_grid_report_and_resume(tmp_path):
     assert low <= report["intervals"]["iqm"]["tedqn"]["point"] <= high
     for name in ["report.md", "report.json", "learning_curves_CartPole-v1.png", "q_values_CartPole-v1.png"]:
         assert (tmp_path / name).exists(), name
+    # the code behind the runs: the package version and the commit of this checkout, in each status and grid.json
+    import sb3_tedqn
+
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    codes = json.loads((tmp_path / "grid.json").read_text())["code"]
+    assert len(codes) == 1 and codes[0]["version"] == sb3_tedqn.__version__
+    if head:  # a git checkout (CI's clone is one)
+        assert codes[0]["commit"].split("+")[0] == head
+        assert f"sb3-tedqn {sb3_tedqn.__version__} at {head[:12]}" in (tmp_path / "report.md").read_text()
+    status = json.loads((tmp_path / "runs" / "dqn" / "seed0" / "status.json").read_text())
+    assert status["code"] == codes[0]
 
     # rerun: nothing is redone
     before = statuses_mtime(tmp_path)

@@ -11,7 +11,7 @@ Layout of ``--out``::
         train.log                 stdout and stderr of the run
         logs/                     the zoo's log folder (model, evaluations.npz, monitor.csv, config)
         q_diagnostic.npz          the held-out Q / overestimation series
-        status.json               written last: {"state": "done" | "failed", ...}
+        status.json               written last: {"state": "done" | "failed", "code": {version, commit}, ...}
 
 A run counts as finished only once its ``status.json`` says ``done``. Runs checkpoint every ``checkpoint_freq``
 env steps (default: a tenth of the budget) into ``logs/<algo>/<env>_1/checkpoints/``; an unfinished run is
@@ -35,6 +35,7 @@ from typing import Any
 
 import yaml
 
+from sb3_tedqn.compare.provenance import code_version
 from sb3_tedqn.zoo import ZOO_ALGOS, hyperparams_file, validate_hyperparams
 from sb3_tedqn.zoo.hyperparams import load_entry, parse_zoo_params, resolve_entry
 
@@ -180,7 +181,7 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
             preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
         ).returncode  # fmt: skip
     status = {"state": "done" if code == 0 else "failed", "returncode": code, "seconds": time.time() - start,
-              "log": str(folder / "train.log"), "algo": run.label, "seed": run.seed}  # fmt: skip
+              "log": str(folder / "train.log"), "algo": run.label, "seed": run.seed, "code": code_version()}  # fmt: skip
     if checkpoint is not None:
         status["resumed_from"] = checkpoint.name
     if code == 0:
@@ -260,7 +261,8 @@ def check_grid(grid: GridSpec, out: Path) -> None:
     spec_file = out / "grid.json"
     if spec_file.exists():
         saved = json.loads(spec_file.read_text())
-        free = ("algos", "seeds", "checkpoint_freq")  # what a rerun may change: the results do not depend on it
+        # what a rerun may change (the results do not depend on it) or what is recorded, not asked for
+        free = ("algos", "seeds", "checkpoint_freq", "code")
         same = {k: v for k, v in saved.items() if k not in free}
         mine = {k: v for k, v in grid.to_json().items() if k not in free}
         if json.loads(json.dumps(mine)) != same:
@@ -400,4 +402,20 @@ def run_grid(
         if todo:
             (executor or local_executor)(todo, workers, progress)
         progress.line("grid finished")
-    return [run_status(Path(run.folder)) or {"state": "missing", "algo": run.label, "seed": run.seed} for run in runs]
+        statuses = [run_status(Path(run.folder)) or {"state": "missing", "algo": run.label, "seed": run.seed} for run in runs]
+        record_codes(out, statuses)
+    return statuses
+
+
+def record_codes(out: Path, statuses: list[dict[str, Any]]) -> None:
+    """``grid.json``'s ``code``: each distinct code version (package version, commit) of the grid's finished runs,
+    ``{}`` for runs that predate the recording."""
+    spec_file = out / "grid.json"
+    spec = json.loads(spec_file.read_text())
+    codes: list[dict[str, Any]] = []
+    for status in statuses:
+        code = status.get("code") or {}
+        if status.get("state") == "done" and code not in codes:
+            codes.append(code)
+    spec["code"] = codes
+    spec_file.write_text(json.dumps(spec, indent=2))

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_tedqn.compare.grid import run_status
+from sb3_tedqn.compare.provenance import describe
 
 CENTRAL = "tedqn"
 FILE_BUDGET = "the hyperparameter file's n_timesteps"
@@ -30,6 +31,7 @@ def load_run(folder: Path) -> dict[str, Any] | None:
     run: dict[str, Any] = {
         "timesteps": np.asarray(saved["timesteps"]),
         "scores": np.asarray(saved["episode_returns"], dtype=float).mean(axis=1),
+        "code": status.get("code"),
     }
     if "episode_ends" in saved:
         run["episode_ends"] = np.asarray(saved["episode_ends"])
@@ -143,6 +145,7 @@ def render_markdown(
              f"Seeds {grid['seeds']}; budget: {grid.get('n_timesteps') or FILE_BUDGET} steps; "
              f"evaluation every {grid['eval_freq']} steps over {grid['eval_episodes']} episodes; "
              f"reward threshold {threshold}.", "",
+             f"Code: {grid.get('code_summary', 'unrecorded')}.", "",
              "| algorithm | final score | best policy | threshold reached | first step (mean ± std) | first episode | "
              "IQM final [95% CI] | P(TEDQN > it) [95% CI] | TEDQN vs it: mean | std |",
              "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -248,6 +251,7 @@ def make_report(out: str | Path, reps: int = 2000) -> dict[str, Any]:
     if not runs:
         raise ValueError(f"No finished run under {out}")
     env = grid["env"]
+    grid = {**grid, "code_summary": describe([run.get("code") or {} for seeds in runs.values() for run in seeds])}
     table = summarise(env, runs)
     intervals = interval_estimates(table, reps=reps)
     figures = plot(env, runs, out)
