@@ -128,6 +128,18 @@ def _run_zoo_enjoy(argv: list[str]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
+    """The ``sb3-tedqn`` command. Output piped into a reader that stops early (``| head``) ends it quietly."""
+    try:
+        _main(argv)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # The reader is gone: point stdout at devnull so that the interpreter's final flush does not fail again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        sys.exit(0)
+
+
+def _main(argv: Sequence[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = ("train", "enjoy", "tune", "compare", "report")
     if not argv or argv[0] not in commands:
