@@ -11,9 +11,18 @@ states, the env nor the callbacks, so a resumed run drifts from an uninterrupted
                         callbacks' state (EvalCallback's evaluations and best score, its eval env, ...) and the
                         tensorboard folder of the run
 
+    manifest.json       written last: the size and SHA-256 of each file above
+
 It is written into a temporary folder and renamed into place, so a kill during the write leaves the previous
-checkpoint whole. Taken by :class:`ResumableCheckpointCallback` at the start of a rollout, after the previous
-rollout's gradient steps, the one point of SB3's loop where nothing is half done: :func:`resume_learning`
+checkpoint whole. Loading verifies the manifest: a damaged or incomplete newest checkpoint (a truncated copy, a
+bit flipped on disk, a missing file) is reported by a warning that names the file, and the newest valid one is
+loaded instead; if none is valid, :class:`CheckpointError` is raised and nothing is deleted. A checkpoint is
+never written while a parameter of the model is not finite, and a write that fails (a full disk: ENOSPC, EIO)
+removes its temporary folder and leaves the previous checkpoint in place; during ``learn()`` the run then goes
+on, with a warning, and tries again at the next checkpoint.
+
+Taken by :class:`ResumableCheckpointCallback` at the start of a rollout, after the previous rollout's gradient
+steps, the one point of SB3's loop where nothing is half done: :func:`resume_learning`
 continues from there to the original budget, so every schedule (ε, learning rate) continues as it would have.
 
 Restoring the env needs a ``DummyVecEnv`` whose sub-envs can be pickled (a ``SubprocVecEnv`` or an env holding
@@ -21,6 +30,8 @@ C handles is reset instead, with a warning: the run continues, but not bit for b
 """
 
 import glob
+import hashlib
+import json
 import os
 import pickle
 import random
@@ -44,8 +55,72 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 SelfAlgorithm = TypeVar("SelfAlgorithm", bound=BaseAlgorithm)
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 CHECKPOINT_NAME = re.compile(r"^(?P<prefix>.+)_(?P<steps>\d+)_steps$")
+MANIFEST = "manifest.json"
+CHECKPOINT_FILES = ("model.zip", "replay_buffer.pkl", "state.pkl")
+
+
+class CheckpointError(RuntimeError):
+    """No checkpoint that can be loaded: every one found is damaged or incomplete (the message names them)."""
+
+
+class NonFiniteParametersError(ValueError):
+    """A checkpoint was asked for while some parameter of the model is NaN or infinite."""
+
+
+def _digest(path: str) -> str:
+    sha = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            sha.update(block)
+    return sha.hexdigest()
+
+
+def write_manifest(folder: str) -> None:
+    """``manifest.json``: the size and SHA-256 of each checkpoint file, flushed to disk (written last)."""
+    files = {name: {"size": os.path.getsize(os.path.join(folder, name)), "sha256": _digest(os.path.join(folder, name))}
+             for name in CHECKPOINT_FILES}  # fmt: skip
+    with open(os.path.join(folder, MANIFEST), "w") as file:
+        json.dump({"version": FORMAT_VERSION, "files": files}, file)
+        file.flush()
+        os.fsync(file.fileno())
+
+
+def verify_checkpoint(folder: str) -> str | None:
+    """None if the checkpoint folder is whole, else what is wrong with it, naming the file."""
+    manifest_path = os.path.join(folder, MANIFEST)
+    if not os.path.exists(manifest_path):
+        state = os.path.join(folder, "state.pkl")
+        try:
+            with open(state, "rb") as file:
+                version = pickle.load(file).get("version", 0)
+        except Exception:  # a missing or unreadable state.pkl: incomplete either way
+            version = FORMAT_VERSION
+        if version < FORMAT_VERSION and all(os.path.exists(os.path.join(folder, n)) for n in CHECKPOINT_FILES):
+            return None  # written before checkpoints had manifests: nothing to verify against
+        return f"{manifest_path} is missing (an incomplete checkpoint)"
+    try:
+        with open(manifest_path) as file:
+            files = json.load(file)["files"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        return f"{manifest_path} cannot be read ({error})"
+    for name, expected in files.items():
+        path = os.path.join(folder, name)
+        if not os.path.exists(path):
+            return f"{path} is missing"
+        size = os.path.getsize(path)
+        if size != expected["size"]:
+            return f"{path} has {size} bytes, the manifest says {expected['size']} (truncated or overwritten)"
+        if _digest(path) != expected["sha256"]:
+            return f"{path} does not match its checksum in the manifest (damaged)"
+    return None
+
+
+def non_finite_parameters(model: BaseAlgorithm) -> list[str]:
+    """The names of the policy's parameters and buffers that hold a NaN or an infinity."""
+    tensors = [*model.policy.named_parameters(), *model.policy.named_buffers()]
+    return [name for name, tensor in tensors if tensor.is_floating_point() and not bool(th.isfinite(tensor).all())]
 
 
 # RNG states
@@ -271,6 +346,12 @@ class _RestoreCallbacks(BaseCallback):
 def save_checkpoint(model: BaseAlgorithm, path: str, callback: BaseCallback | None = None) -> None:
     """Write a checkpoint folder at ``path`` (replacing an older one atomically). ``callback``: the run's callback
     tree, whose state is saved too (during ``learn()`` that is what :class:`ResumableCheckpointCallback` passes)."""
+    bad = non_finite_parameters(model)
+    if bad:
+        raise NonFiniteParametersError(
+            f"Not writing a checkpoint at {path}: the model's parameters are not finite ({', '.join(bad[:3])}"
+            + (", ..." if len(bad) > 3 else "") + ")"
+        )  # fmt: skip
     path = os.path.abspath(path)
     parent = os.path.dirname(path)
     os.makedirs(parent, exist_ok=True)
@@ -290,31 +371,54 @@ def save_checkpoint(model: BaseAlgorithm, path: str, callback: BaseCallback | No
             pickle.dump(state, file)
             file.flush()
             os.fsync(file.fileno())
+        write_manifest(tmp)
         old = path + ".old"
         if os.path.exists(path):
             os.replace(path, old)
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError:
+            if os.path.exists(old):
+                os.replace(old, path)  # the checkpoint that was there stays
+            raise
         shutil.rmtree(old, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _is_checkpoint(folder: str) -> bool:
+    return any(os.path.exists(os.path.join(folder, name)) for name in (MANIFEST, *CHECKPOINT_FILES))
+
+
 def list_checkpoints(save_path: str) -> list[tuple[int, str]]:
-    """(steps, folder) of the complete checkpoints in ``save_path``, oldest first."""
+    """(steps, folder) of the checkpoint folders in ``save_path``, oldest first (whole or not: see
+    :func:`verify_checkpoint`)."""
     found = []
     for folder in glob.glob(os.path.join(glob.escape(save_path), "*_steps")):
         match = CHECKPOINT_NAME.match(os.path.basename(folder))
-        if match and os.path.exists(os.path.join(folder, "state.pkl")):
+        if match and os.path.isdir(folder) and _is_checkpoint(folder):
             found.append((int(match["steps"]), folder))
     return sorted(found)
 
 
-def latest_checkpoint(path: str) -> str | None:
-    """``path`` itself if it is a checkpoint, else the newest checkpoint inside it (None: there is none)."""
-    if os.path.exists(os.path.join(path, "state.pkl")):
-        return path
-    found = list_checkpoints(path)
-    return found[-1][1] if found else None
+def latest_checkpoint(path: str, warn: bool = True) -> str | None:
+    """
+    ``path`` itself if it is a checkpoint, else the newest *valid* checkpoint inside it. A damaged or incomplete
+    checkpoint is skipped with a warning naming the file (``warn``). None: there is no checkpoint at all;
+    :class:`CheckpointError`: there are some, and none is valid (nothing is deleted).
+    """
+    candidates = [path] if _is_checkpoint(path) else [folder for _, folder in reversed(list_checkpoints(path))]
+    problems = []
+    for folder in candidates:
+        problem = verify_checkpoint(folder)
+        if problem is None:
+            return folder
+        problems.append(problem)
+        if warn:
+            warnings.warn(f"Skipping a damaged checkpoint: {problem}", stacklevel=2)
+    if problems:
+        raise CheckpointError(f"No valid checkpoint in {path}: " + "; ".join(problems))
+    return None
 
 
 def load_checkpoint(
@@ -325,7 +429,7 @@ def load_checkpoint(
     ``env=None`` the saved env is rebuilt from the checkpoint; with an env (a fresh one of the same make, as a
     resumed script creates it) that env is put back into the saved state. Continue with :func:`resume_learning`.
     """
-    found = latest_checkpoint(path)
+    found = latest_checkpoint(path)  # the newest valid one; CheckpointError if every one is damaged
     if found is None:
         raise FileNotFoundError(f"No checkpoint in {path}")
     with open(os.path.join(found, "state.pkl"), "rb") as file:
@@ -436,7 +540,12 @@ class ResumableCheckpointCallback(BaseCallback):
         if steps - self.last_checkpoint_step >= self.save_freq and steps < self.model._total_timesteps:
             self.last_checkpoint_step = steps
             path = os.path.join(self.save_path, f"{self.name_prefix}_{steps}_steps")
-            save_checkpoint(self.model, path, callback=self.locals.get("callback", self))
+            try:
+                save_checkpoint(self.model, path, callback=self.locals.get("callback", self))
+            except (OSError, NonFiniteParametersError) as error:
+                # the previous checkpoints stay (none is pruned); the run goes on and tries again next time
+                warnings.warn(f"Checkpoint at {steps} steps not written, the previous ones are kept: {error}", stacklevel=2)
+                return
             for _, old in list_checkpoints(self.save_path)[: -self.keep]:
                 shutil.rmtree(old, ignore_errors=True)
             if self.verbose >= 1:

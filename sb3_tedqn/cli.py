@@ -113,9 +113,11 @@ def _run_zoo_train(argv: list[str], checkpoint_freq: int = 0, resume: bool = Fal
     if checkpoint_freq or resume:
         rl_zoo3.train.ExperimentManager = resumable_manager(checkpoint_freq, resume)  # type: ignore[misc]
     sys.argv = ["sb3-tedqn train", *argv]
+    from sb3_tedqn.checkpoint import CheckpointError
+
     try:
         rl_zoo3.train.train()
-    except NothingToResume as error:
+    except (NothingToResume, CheckpointError) as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(1)
 

@@ -63,6 +63,15 @@ SB3_POLICIES: dict[type[BasePolicy], type[TEDQNPolicy]] = {
 }
 
 
+class NonFiniteError(FloatingPointError):
+    """
+    Training met a NaN or an infinity (``check_finite=True``, the default): the message says what went
+    non-finite first (a reward or observation from the env, the target, the loss, the gradient) and at which
+    step. Raised before the optimizer step that would spread it into the parameters, so the model in memory and
+    every checkpoint hold finite parameters, and the run can resume from its last checkpoint.
+    """
+
+
 class UnsupportedSpaceError(ValueError, AssertionError):
     """
     A space this algorithm cannot handle. A ``ValueError`` with a message that names the argument, and also an
@@ -136,6 +145,11 @@ class TEDQN(SB3DQN):
         compiles the gradient step with ``torch.compile``: the targets, loss and backward as one function and
         gradient clipping + the optimizer step as another. The first ``train()`` call pays the compilation (about
         20 s on a 2-core CPU); results equal the eager step within floating-point tolerance, not bit for bit.
+    :param check_finite: on by default. A non-finite reward or observation from the env, or a non-finite loss or
+        gradient norm in a gradient step, stops training with :class:`NonFiniteError` (what went non-finite
+        first, and at which step) before any parameter is changed by it. ``False`` keeps SB3's behaviour
+        (training goes on, and NaNs spread into the parameters). The checks read values that the step computes
+        anyway (the loss, read for the log, and the norm returned by gradient clipping).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -174,6 +188,7 @@ class TEDQN(SB3DQN):
         target_decay: float | Schedule = 1.0,
         target_mix: Mapping[str, float] | None = None,
         compile_train_step: bool | Mapping[str, Any] = False,
+        check_finite: bool = True,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -186,6 +201,9 @@ class TEDQN(SB3DQN):
         self.target_decay = check_target_decay(target_decay)
         self.target_mix = check_target_mix(DEFAULT_TARGET_MIX if target_mix is None else target_mix)
         self.compile_train_step = check_compile_train_step(compile_train_step)
+        if not isinstance(check_finite, (bool, np.bool_)):
+            raise ValueError(f"`check_finite` must be a bool, got {check_finite!r}")
+        self.check_finite = bool(check_finite)
         try:
             super().__init__(
                 policy,
@@ -370,10 +388,74 @@ class TEDQN(SB3DQN):
         th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
         self.policy.optimizer.step()
 
+    def _checked_optimizer_step(self) -> None:
+        """Gradient clipping and the optimizer step, as in DQN, with no step taken on a non-finite gradient."""
+        norm = th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+        if not math.isfinite(norm.item()):
+            raise NonFiniteError(self._where(f"the gradient norm is {norm.item()} (the loss was finite)"))
+        self.policy.optimizer.step()
+
+    def _where(self, what: str) -> str:
+        return (
+            f"{type(self).__name__}: {what}, at gradient step {self._gradient_step} (env step {self.num_timesteps}); "
+            "no parameter was updated with it. Resume from the last checkpoint after fixing the cause, or pass "
+            "check_finite=False for SB3's behaviour."
+        )
+
+    def _diagnose_loss(self, loss: float, replay_data: Any, member_q: th.Tensor, target_q: th.Tensor) -> str:
+        """What in the batch made the loss non-finite: the first non-finite input, in the order of the step."""
+
+        def finite(tensor: Any) -> bool:
+            if isinstance(tensor, dict):
+                return all(finite(t) for t in tensor.values())
+            return not th.is_floating_point(tensor) or bool(th.isfinite(tensor).all())
+
+        for name, tensor in [
+            ("an observation in the sampled batch", replay_data.observations),
+            ("a next observation in the sampled batch", replay_data.next_observations),
+            ("a reward in the sampled batch", replay_data.rewards),
+            ("a target snapshot's Q-value at s'", member_q),
+            ("the target", target_q),
+        ]:
+            if not finite(tensor):
+                return f"the loss is {loss}: first non-finite: {name}"
+        bad = [name for name, param in self.policy.named_parameters() if not bool(th.isfinite(param).all())]
+        if bad:
+            return f"the loss is {loss}: first non-finite: the parameters ({', '.join(bad[:3])})"
+        return f"the loss is {loss}: first non-finite: the online Q-values (overflow)"
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        if self.check_finite:
+            self._check_env_output(new_obs, reward)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _check_env_output(self, new_obs: np.ndarray | dict[str, np.ndarray], reward: np.ndarray) -> None:
+        if not np.isfinite(reward).all():
+            env = int(np.flatnonzero(~np.isfinite(reward))[0])
+            raise NonFiniteError(
+                f"{type(self).__name__}: the env returned a non-finite reward ({reward[env]}) from env {env}, at env "
+                f"step {self.num_timesteps}; it was not stored. Pass check_finite=False for SB3's behaviour."
+            )
+        for key, obs in new_obs.items() if isinstance(new_obs, dict) else [(None, new_obs)]:
+            if obs.dtype.kind == "f" and not np.isfinite(obs).all():
+                name = "an observation" if key is None else f"observation {key!r}"
+                raise NonFiniteError(
+                    f"{type(self).__name__}: the env returned {name} holding a NaN or infinity, at env step "
+                    f"{self.num_timesteps}; it was not stored. Pass check_finite=False for SB3's behaviour."
+                )
+
     def _train_step_functions(self) -> tuple[Any, Any]:
         """(step_loss, optimizer_step): the methods themselves, or their torch.compile'd versions (built once)."""
         if not self.compile_train_step:
-            return self._step_loss, self._optimizer_step
+            return self._step_loss, self._checked_optimizer_step if self.check_finite else self._optimizer_step
         if self._compiled_step is None:
             options = {} if self.compile_train_step is True else dict(self.compile_train_step)
             self._compiled_step = (th.compile(self._step_loss, **options), th.compile(self._optimizer_step, **options))
@@ -396,12 +478,15 @@ class TEDQN(SB3DQN):
         )
 
         losses = []
-        for _ in range(gradient_steps):
+        for step in range(gradient_steps):
+            self._gradient_step = self._n_updates + step + 1  # named by a NonFiniteError
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             # For n-step replay, the discount factor is gamma**n_steps (when no early termination)
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
             loss, current_q, target_q, values, member_q = step_loss(replay_data, discounts, weights, exploration_rate)
             losses.append(loss.item())
+            if self.check_finite and not math.isfinite(losses[-1]):
+                raise NonFiniteError(self._where(self._diagnose_loss(losses[-1], replay_data, member_q, target_q)))
 
             self.policy.optimizer.zero_grad()
             loss.backward()
@@ -515,6 +600,7 @@ class TEDQN(SB3DQN):
             "_compiled_step",
             "_need_online_next",
             "_need_next_actions",
+            "_gradient_step",
         ]
 
     # Checkpoints that resume exactly (see sb3_tedqn.checkpoint)

@@ -57,6 +57,13 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument("out")
     report.add_argument("--bootstrap-reps", type=int, default=2000)
     report.add_argument(
+        "--first-seeds",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the report of the grid's first N seeds only (report_first<N>.md/.json, no figures): how it read before it grew",
+    )
+    report.add_argument(
         "--sweep",
         default=None,
         metavar="KEY",
@@ -75,6 +82,12 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str]) -> None:
     args = _parser().parse_args(list(argv))
     if args.command == "report":
+        if args.first_seeds is not None:
+            if args.first_seeds < 1:
+                print(f"error: --first-seeds must be >= 1, got {args.first_seeds}", file=sys.stderr)
+                sys.exit(2)
+            make_report(args.out, reps=args.bootstrap_reps, first_seeds=args.first_seeds)
+            return
         make_report(args.out, reps=args.bootstrap_reps)
         if args.sweep:
             from sb3_tedqn.compare.sweep import make_sweep_report

@@ -121,15 +121,28 @@ def run_entry(grid: GridSpec, label: str, folder: str) -> dict[str, Any]:
     return entry
 
 
-def run_checkpoint(folder: Path) -> Path | None:
-    """The newest checkpoint of an unfinished run's folder, if it has one."""
+def run_checkpoint(folder: Path, warn: bool = True) -> Path | None:
+    """
+    The newest valid checkpoint of an unfinished run's folder, if it has one (damaged ones are skipped, with a
+    warning). Raises ``CheckpointError`` when it has checkpoints and none is valid.
+    """
     from sb3_tedqn.checkpoint import latest_checkpoint
 
     for checkpoints in sorted(folder.glob("logs/*/*/checkpoints")):
-        found = latest_checkpoint(str(checkpoints))
+        found = latest_checkpoint(str(checkpoints), warn=warn)
         if found is not None:
             return Path(found)
     return None
+
+
+def _checkpoint_or_none(folder: Path) -> Path | None:
+    """For the progress line: the checkpoint a run will resume from (execute_run reports the damaged ones)."""
+    from sb3_tedqn.checkpoint import CheckpointError
+
+    try:
+        return run_checkpoint(folder, warn=False)
+    except CheckpointError:
+        return None
 
 
 def _die_with_parent() -> None:  # pragma: no cover (runs in the child)
@@ -149,8 +162,16 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
     Run one (algo, seed) through `sb3-tedqn train` in a subprocess; write its status last. Never raises.
     An unfinished run with a checkpoint is resumed from it (``--resume``); one without is redone from scratch.
     """
+    from sb3_tedqn.checkpoint import CheckpointError
+
     folder = Path(run.folder)
-    checkpoint = run_checkpoint(folder) if folder.exists() else None
+    try:
+        checkpoint = run_checkpoint(folder) if folder.exists() else None
+    except CheckpointError as error:  # checkpoints, all damaged: the run fails and its folder is left as it is
+        reason = f"{error} (nothing was deleted; remove {folder} to run it again from the start)"
+        status = {"state": "failed", "reason": reason, "algo": run.label, "seed": run.seed, "code": code_version()}
+        _write_status(folder, status)
+        return status
     if folder.exists() and checkpoint is None:
         shutil.rmtree(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -317,7 +338,7 @@ def local_executor(runs: list[RunSpec], workers: int, progress: Progress) -> lis
         while queue or pending:
             while queue and len(pending) < workers:
                 run = queue.pop(0)
-                checkpoint = run_checkpoint(Path(run.folder))
+                checkpoint = _checkpoint_or_none(Path(run.folder))
                 pending[pool.submit(execute_run, run)] = run
                 progress.running = len(pending)
                 progress.line(f"started {run.name}" + (f" (resuming from {checkpoint.name})" if checkpoint else ""))

@@ -40,8 +40,11 @@ def load_run(folder: Path) -> dict[str, Any] | None:
     return run
 
 
-def collect(out: Path) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]:
+def collect(out: Path, first_seeds: int | None = None) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]:
+    """The grid's spec and its finished runs per label; with ``first_seeds``, only the grid's first N seeds."""
     grid = json.loads((out / "grid.json").read_text())
+    if first_seeds is not None:
+        grid = {**grid, "seeds": grid["seeds"][:first_seeds]}
     runs: dict[str, list[dict[str, Any]]] = {}
     for label in grid["algos"]:
         for seed in grid["seeds"]:
@@ -244,22 +247,27 @@ def print_table(table: dict[str, Any]) -> None:
               + (f"{imp:+11.1f}%" if imp is not None else f"{'—':>12}"))  # fmt: skip
 
 
-def make_report(out: str | Path, reps: int = 2000) -> dict[str, Any]:
-    """Render the report of the finished runs under ``out`` into ``out/report.md``, ``report.json`` and PNGs."""
+def make_report(out: str | Path, reps: int = 2000, first_seeds: int | None = None) -> dict[str, Any]:
+    """
+    Render the report of the finished runs under ``out`` into ``out/report.md``, ``report.json`` and PNGs. With
+    ``first_seeds`` N, the report of the grid's first N seeds only (how it read before it grew), into
+    ``report_first<N>.md`` / ``.json``, without figures.
+    """
     out = Path(out)
-    grid, runs = collect(out)
+    grid, runs = collect(out, first_seeds)
     if not runs:
         raise ValueError(f"No finished run under {out}")
     env = grid["env"]
     grid = {**grid, "code_summary": describe([run.get("code") or {} for seeds in runs.values() for run in seeds])}
     table = summarise(env, runs)
     intervals = interval_estimates(table, reps=reps)
-    figures = plot(env, runs, out)
+    figures = plot(env, runs, out) if first_seeds is None else []
     q = q_summary(runs)
-    (out / "report.md").write_text(render_markdown(env, grid, table, intervals, figures, q))
+    name = "report" if first_seeds is None else f"report_first{first_seeds}"
+    (out / f"{name}.md").write_text(render_markdown(env, grid, table, intervals, figures, q))
     report = {"env": env, "grid": grid, "table": table, "intervals": intervals, "q_values": q,
               "figures": [Path(f).name for f in figures]}  # fmt: skip
-    (out / "report.json").write_text(json.dumps(report, indent=2))
+    (out / f"{name}.json").write_text(json.dumps(report, indent=2))
     print_table(table)
-    print(f"\nreport: {out / 'report.md'}")
+    print(f"\nreport: {out / f'{name}.md'}")
     return report

@@ -1,0 +1,94 @@
+"""
+Every result figure quoted in the README and the docs comes from the committed grid files.
+
+A quoted interval (``0.85 [0.72, 0.96]``: a probability of improvement or an IQM with its 95% interval) or a
+``mean ± std`` must be found among the figures that the committed reports hold: ``report.md/json`` of each
+grid, its sweep reports, and ``report_first<N>.md/json`` where the pages quote how a grid read on its first
+seeds (``sb3-tedqn report <grid> --first-seeds N``). The paper's own Table 1 figures are the only others
+allowed, and they are listed here from the paper. A figure typed by hand that no committed file gives (a stale
+5-seed figure left after a grid grew, a typo) fails the test.
+"""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs").glob("*/*.md"))]
+
+NUMBER = r"−?-?(?:\d{1,3}(?:,\d{3})+|\d+)(?:\.\d+)?"
+DECIMAL = r"−?-?\d+\.\d+"
+INTERVAL = re.compile(rf"(?<![\d.,]){DECIMAL} \[{DECIMAL}, {DECIMAL}\]")  # a point estimate and its 95% interval
+MEAN_STD = re.compile(rf"(?<![\d.,]){NUMBER} ± {NUMBER}")
+
+#: Chen et al. (2018), Table 1 (best policy, mean ± std): quoted beside this package's results, not produced by it
+PAPER_TABLE_1 = {
+    "264.9 ± 21.7", "167.1 ± 61.6", "278.2 ± 31.8", "299.1 ± 1.3", "300 ± 0",
+    "-148.2 ± 17.4", "-137.7 ± 53.9", "-144.2 ± 16.8", "-115.6 ± 21.4", "-108.4 ± 11.9",
+    "159.3 ± 16.7", "153.9 ± 25.2", "135.8 ± 11.8", "186.9 ± 19.1", "204.4 ± 13.5",
+}  # fmt: skip
+
+
+def normal(text: str) -> str:
+    """The minus sign as ASCII, thousands commas dropped (the interval's ", " stays)."""
+    return re.sub(r"(?<=\d),(?=\d{3})", "", text.replace("−", "-"))
+
+
+def _intervals_of(obj: object, into: set[str]) -> None:
+    if isinstance(obj, dict):
+        if "point" in obj and "ci95" in obj:
+            point, (low, high) = obj["point"], obj["ci95"]
+            for digits in (1, 2):
+                into.add(normal(f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"))
+        if "mean" in obj and "std" in obj:
+            for digits in (0, 1, 2, 3):
+                into.add(normal(f"{obj['mean']:.{digits}f} ± {obj['std']:.{digits}f}"))
+        for value in obj.values():
+            _intervals_of(value, into)
+    elif isinstance(obj, list):
+        for value in obj:
+            _intervals_of(value, into)
+
+
+def figures_in(text: str) -> list[str]:
+    # a thousands comma reads as part of the number ("48,000 ± 7,483"), the interval's comma does not
+    return [normal(m) for m in [*INTERVAL.findall(text), *MEAN_STD.findall(text)]]
+
+
+@pytest.fixture(scope="module")
+def known() -> set[str]:
+    figures: set[str] = set()
+    for grid in sorted(p.parent for p in RESULTS.glob("*/grid.json")):
+        for path in [*grid.glob("*.md"), *grid.glob("*.json")]:
+            text = path.read_text()
+            figures.update(figures_in(text))
+            if path.suffix == ".json":
+                _intervals_of(json.loads(text), figures)
+    return figures
+
+
+def test_figures_are_extracted():
+    """Control: the patterns read the forms the pages use, thousands commas included."""
+    text = "P 0.85 [0.72, 0.96], IQM −185.7 [−200.0, −151.2], 48,000 ± 7,483 and −80.2 ± 13.1; list [1, 2]"
+    assert figures_in(text) == ["0.85 [0.72, 0.96]", "-185.7 [-200.0, -151.2]", "48000 ± 7483", "-80.2 ± 13.1"]
+
+
+def test_every_quoted_figure_comes_from_a_committed_report(known):
+    assert len(known) > 500  # the committed reports were read
+    assert "0.09 [0.00, 0.25]" in known  # P(TEDQN > DQN) on MountainCar-v0, 10 seeds (report.json)
+    stale = []
+    for page in PAGES:
+        for number, line in enumerate(page.read_text().splitlines(), 1):
+            for figure in figures_in(line):
+                if figure not in known and figure not in {normal(f) for f in PAPER_TABLE_1}:
+                    stale.append(f"{page.relative_to(ROOT)}:{number}: {figure}")
+    assert not stale, "figures that no committed report gives:\n" + "\n".join(stale)
+
+
+def test_a_changed_figure_is_caught(known):
+    """Control: a figure one digit off the committed one is not accepted."""
+    assert "0.85 [0.72, 0.96]" in known and "0.86 [0.72, 0.96]" not in known
