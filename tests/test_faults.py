@@ -194,7 +194,8 @@ def test_zoo_resume_skips_a_damaged_checkpoint_and_stops_cleanly_when_none_is_va
     failed = zoo_train(tmp_path, "-n", "3000", "--resume")
     assert failed.returncode != 0
     assert "Traceback" not in failed.stderr
-    assert [line for line in failed.stderr.splitlines() if line.startswith("error:")][0].startswith("error: No valid checkpoint")
+    errors = [line for line in failed.stderr.splitlines() if line.startswith("error:")]
+    assert errors and errors[0].startswith("error: No valid checkpoint")
     assert sorted(run.rglob("*")) == before
 
 
