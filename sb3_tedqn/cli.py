@@ -23,7 +23,7 @@ from collections.abc import Sequence
 import yaml
 
 from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, register, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import entry_name, parse_zoo_params, resolve_entry
+from sb3_tedqn.zoo.hyperparams import check_env, entry_name, parse_zoo_params, resolve_entry
 
 
 #: What ``--help`` of the zoo's subcommands shows first: this package's own flags and algorithms, then the zoo's help
@@ -53,7 +53,7 @@ def _pre_parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument("--env", default="CartPole-v1")
     parser.add_argument("-conf", "--conf-file", default=None)
     parser.add_argument("--setting", default=None)
-    parser.add_argument("-n", "--n-timesteps", type=int, default=-1)
+    parser.add_argument("-n", "--n-timesteps", type=int, default=None)
     parser.add_argument("-params", "--hyperparams", nargs="+", default=[])
     known, _ = parser.parse_known_args(argv)
     rest = list(argv)
@@ -70,6 +70,9 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
         return rest
     if known.algo not in ZOO_ALGOS:
         raise HyperparameterError(f"Unknown algorithm {known.algo!r}; this package runs: {', '.join(ZOO_ALGOS)}")
+    if known.n_timesteps is not None and known.n_timesteps <= 0:
+        raise HyperparameterError(f"-n/--n-timesteps must be a positive number of env steps, got {known.n_timesteps}")
+    check_env(known.env, ZOO_ALGOS[known.algo])
     path = known.conf_file or str(hyperparams_file(known.algo))
     if path.endswith((".yml", ".yaml")):
         entry = validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting)

@@ -563,6 +563,8 @@ class TEDQN(SB3DQN):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfTEDQN:
+        if total_timesteps <= 0:
+            raise ValueError(f"`total_timesteps` must be a positive number of env steps, got {total_timesteps}")
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,

@@ -10,6 +10,7 @@
 
 import argparse
 import sys
+from pathlib import Path
 from collections.abc import Sequence
 
 import yaml
@@ -81,6 +82,13 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str]) -> None:
     args = _parser().parse_args(list(argv))
+    if args.command == "report" and not (Path(args.out) / "grid.json").is_file():
+        message = f"error: report: {args.out} holds no grid (no grid.json); give the --out folder of a compare run"
+        print(message, file=sys.stderr)
+        sys.exit(2)
+    if args.command == "compare" and args.n_timesteps is not None and args.n_timesteps <= 0:
+        print(f"error: -n/--n-timesteps must be a positive number of env steps, got {args.n_timesteps}", file=sys.stderr)
+        sys.exit(2)
     if args.command == "report":
         if args.first_seeds is not None:
             if args.first_seeds < 1:
@@ -97,7 +105,7 @@ def main(argv: Sequence[str]) -> None:
                 sys.exit(2)
             make_sweep_report(args.out, args.sweep, yaml.safe_load(args.default), args.value_bound, reps=args.bootstrap_reps)
         return
-    n_timesteps = None if args.full else (args.n_timesteps or QUICK_TIMESTEPS)
+    n_timesteps = None if args.full else (QUICK_TIMESTEPS if args.n_timesteps is None else args.n_timesteps)
     if n_timesteps == QUICK_TIMESTEPS and args.n_timesteps is None:
         print(f"Quick budget: {QUICK_TIMESTEPS} steps per run. For the hyperparameter file's full budget add --full.")
     eval_freq = args.eval_freq or max(500, (n_timesteps or 100_000) // 20)

@@ -37,7 +37,7 @@ import yaml
 
 from sb3_tedqn.compare.provenance import code_version
 from sb3_tedqn.zoo import ZOO_ALGOS, hyperparams_file, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import load_entry, parse_zoo_params, resolve_entry
+from sb3_tedqn.zoo.hyperparams import check_env, load_entry, parse_zoo_params, resolve_entry
 
 
 def _split_top_level(text: str) -> list[str]:
@@ -264,11 +264,12 @@ def grid_lock(out: Path) -> Iterator[None]:
         yield
 
 
-def check_grid(grid: GridSpec, out: Path) -> None:
-    """Validate every hyperparameter entry, and that a rerun on ``out`` is the same grid."""
+def validate_grid(grid: GridSpec) -> None:
+    """Validate the env and every hyperparameter entry (with its variant and -params), before anything is written."""
     unknown = [label for label in grid.algos if parse_label(label)[0] not in ZOO_ALGOS]
     if unknown:
         raise ValueError(f"Unknown algorithm(s) {unknown}; known: {', '.join(ZOO_ALGOS)}")
+    check_env(grid.env, ZOO_ALGOS[parse_label(grid.algos[0])[0]])
     params = parse_zoo_params(grid.params, source="compare -params")
     for label in grid.algos:
         algo, variant = parse_label(label)
@@ -279,6 +280,10 @@ def check_grid(grid: GridSpec, out: Path) -> None:
         if params:
             source = f"compare -params {' '.join(grid.params)}" + (f" with variant {label!r}" if variant else "")
             validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting, overrides={**variant, **params}, source=source)
+
+
+def check_grid(grid: GridSpec, out: Path) -> None:
+    """That a rerun on ``out`` is the same grid; writes (or extends) its ``grid.json``."""
     spec_file = out / "grid.json"
     if spec_file.exists():
         saved = json.loads(spec_file.read_text())
@@ -414,6 +419,7 @@ def run_grid(
 ) -> list[dict[str, Any]]:
     """Run what is missing of the grid on ``out``; return the status of every run of the grid."""
     out = Path(out)
+    validate_grid(grid)  # a bad grid stops before its folder is made
     with grid_lock(out):
         check_grid(grid, out)
         runs = grid_runs(grid, out)

@@ -60,6 +60,31 @@ def is_atari(env_id: str) -> bool:
     return spec is not None and "AtariEnv" in str(spec.entry_point)
 
 
+def check_env(env_id: str, algo_class: type[Any], argument: str = "--env") -> None:
+    """
+    ``env_id`` is a registered Gymnasium env with a Discrete action space (one Q-value per action), checked before
+    anything trains. Raises :class:`HyperparameterError` naming ``argument`` otherwise.
+    """
+    import gymnasium as gym
+    import rl_zoo3.import_envs  # noqa: F401  (the envs rl_zoo3 registers: ALE, MiniGrid, ... where installed)
+    from gymnasium import spaces
+
+    if env_id not in gym.envs.registry:
+        close = difflib.get_close_matches(env_id, list(gym.envs.registry), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise HyperparameterError(f"{argument} {env_id!r}: not a registered Gymnasium env{hint}")
+    env = gym.make(env_id)
+    try:
+        space = env.action_space
+    finally:
+        env.close()
+    if not isinstance(space, spaces.Discrete):
+        raise HyperparameterError(
+            f"{argument} {env_id!r}: {algo_class.__name__} needs a Discrete action space (one Q-value per action), "
+            f"and {env_id} has {space}"
+        )
+
+
 def load_entry(path: Path | str, env_id: str, setting: str | None = None) -> dict[str, Any]:
     """The entry of ``env_id`` (or ``<setting>/<env_id>``); an Atari game without its own entry gets ``atari``."""
     with open(path) as file:
