@@ -25,8 +25,9 @@ Taken by :class:`ResumableCheckpointCallback` at the start of a rollout, after t
 steps, the one point of SB3's loop where nothing is half done: :func:`resume_learning`
 continues from there to the original budget, so every schedule (ε, learning rate) continues as it would have.
 
-Restoring the env needs a ``DummyVecEnv`` whose sub-envs can be pickled (a ``SubprocVecEnv`` or an env holding
-C handles is reset instead, with a warning: the run continues, but not bit for bit).
+Restoring the env needs a ``DummyVecEnv`` or a ``SubprocVecEnv`` whose sub-envs can be pickled (a
+``SubprocVecEnv``'s are pickled in their worker processes, through SB3's ``set_attr`` / ``env_method``); an env
+holding C handles is reset instead, with a warning: the run continues, but not bit for bit.
 """
 
 import glob
@@ -51,7 +52,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Progr
 from stable_baselines3.common.logger import KVWriter, Logger, TensorBoardOutputFormat, make_output_format
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
 SelfAlgorithm = TypeVar("SelfAlgorithm", bound=BaseAlgorithm)
 
@@ -210,7 +211,54 @@ def _restore_sub_env(old: gym.Env, state: dict[str, Any]) -> gym.Env:
     return new
 
 
-_VEC_SKIP = {"venv", "envs", "class_attributes", "observation_space", "action_space", "results_writer"}
+_VEC_SKIP = {"venv", "envs", "class_attributes", "observation_space", "action_space", "results_writer", "remotes",
+             "work_remotes", "processes"}  # fmt: skip
+_WORKER_HOOK = "_sb3_tedqn_checkpoint_hook"
+
+
+class _InWorker:
+    """
+    A SubprocVecEnv's sub-env lives in a worker process that SB3 reaches through ``set_attr`` / ``env_method``
+    only. This object is set on the sub-env with ``set_attr`` and called with ``env_method``; in the worker it
+    finds the env that holds it, then saves (``"save"``: the same state as a DummyVecEnv's sub-env) or restores
+    (``"restore"``: the sub-env is put back in place, as the worker keeps its own reference to it) its state.
+    """
+
+    def __call__(self, op: str, state: dict[str, Any] | None = None) -> Any:
+        env = self._owner()
+        delattr(env, _WORKER_HOOK)  # not part of the env's state
+        if op == "save":
+            return _sub_env_state(env)
+        assert state is not None
+        new = _restore_sub_env(env, state)  # the monitor files pass to the new env, the old one is closed
+        if type(new) is not type(env):
+            raise ValueError(f"The env differs from the checkpoint's: {type(env).__name__} != {type(new).__name__}")
+        vars(env).clear()
+        vars(env).update(vars(new))
+        return True
+
+    def _owner(self) -> gym.Env:
+        import gc
+
+        for holder in gc.get_referrers(self):
+            if isinstance(holder, gym.Env) and vars(holder).get(_WORKER_HOOK) is self:
+                return holder  # (Python >= 3.11 may hold instance attributes without a separate dict)
+            if isinstance(holder, dict) and holder.get(_WORKER_HOOK) is self:
+                for owner in gc.get_referrers(holder):
+                    if isinstance(owner, gym.Env) and vars(owner) is holder:
+                        return owner
+        raise RuntimeError("The sub-env holding the checkpoint hook was not found")
+
+
+def _in_workers(venv: SubprocVecEnv, op: str, states: list[dict[str, Any]] | None = None) -> list[Any]:
+    if states is None:
+        venv.set_attr(_WORKER_HOOK, _InWorker())
+        return venv.env_method(_WORKER_HOOK, op)
+    results = []
+    for index, state in enumerate(states):
+        venv.set_attr(_WORKER_HOOK, _InWorker(), indices=[index])
+        results += venv.env_method(_WORKER_HOOK, op, state, indices=[index])
+    return results
 
 
 def vec_env_state(venv: VecEnv) -> dict[str, Any] | None:
@@ -220,18 +268,17 @@ def vec_env_state(venv: VecEnv) -> dict[str, Any] | None:
     while isinstance(base, VecEnvWrapper):
         layers.append({"class": type(base).__name__, "attributes": _picklable_attributes(base, _VEC_SKIP)})
         base = base.venv
-    if not isinstance(base, DummyVecEnv):
-        warnings.warn(
-            f"{type(base).__name__} cannot be checkpointed (its envs live in other processes); a resumed run resets it.",
-            stacklevel=3,
-        )
+    if not isinstance(base, (DummyVecEnv, SubprocVecEnv)):
+        warnings.warn(f"{type(base).__name__} cannot be checkpointed; a resumed run resets it.", stacklevel=3)
         return None
     try:
-        sub_envs = [_sub_env_state(env) for env in base.envs]
+        # a SubprocVecEnv's sub-envs are pickled in their worker processes and sent back
+        sub_envs = [_sub_env_state(env) for env in base.envs] if isinstance(base, DummyVecEnv) else _in_workers(base, "save")
     except Exception as error:  # an env with C handles (some simulators): resumed runs start new episodes
         warnings.warn(f"The env could not be pickled ({error!r}); a resumed run resets it.", stacklevel=3)
         return None
-    return {"layers": layers, "base": _picklable_attributes(base, _VEC_SKIP), "sub_envs": sub_envs}
+    return {"layers": layers, "base": _picklable_attributes(base, _VEC_SKIP), "sub_envs": sub_envs,
+            "class": type(base).__name__}  # fmt: skip
 
 
 def restore_vec_env_state(venv: VecEnv, state: dict[str, Any] | None) -> bool:
@@ -244,9 +291,14 @@ def restore_vec_env_state(venv: VecEnv, state: dict[str, Any] | None) -> bool:
             raise ValueError(f"The env's wrappers differ from the checkpoint's: {type(layer).__name__} != {saved['class']}")
         vars(layer).update({name: cloudpickle.loads(value) for name, value in saved["attributes"].items()})
         layer = layer.venv  # type: ignore[attr-defined]
-    if not isinstance(layer, DummyVecEnv) or len(layer.envs) != len(state["sub_envs"]):
-        raise ValueError(f"The env ({layer}) is not a DummyVecEnv with {len(state['sub_envs'])} envs, as the checkpoint's")
+    kind = state.get("class", "DummyVecEnv")
+    if type(layer).__name__ != kind or layer.num_envs != len(state["sub_envs"]):  # type: ignore[attr-defined]
+        raise ValueError(f"The env ({layer}) is not a {kind} with {len(state['sub_envs'])} envs, as the checkpoint's")
     vars(layer).update({name: cloudpickle.loads(value) for name, value in state["base"].items()})
+    if isinstance(layer, SubprocVecEnv):
+        _in_workers(layer, "restore", state["sub_envs"])
+        return True
+    assert isinstance(layer, DummyVecEnv)
     layer.envs = [_restore_sub_env(old, saved) for old, saved in zip(layer.envs, state["sub_envs"], strict=True)]
     return True
 
@@ -463,6 +515,8 @@ def _constant(env: gym.Env) -> Callable[[], gym.Env]:
 
 
 def _rebuild_env(saved: dict[str, Any]) -> VecEnv:
+    if saved.get("class", "DummyVecEnv") != "DummyVecEnv":
+        raise ValueError(f"This checkpoint's env is a {saved['class']}: pass env= (a fresh env of the same make)")
     if saved["layers"]:
         raise ValueError("This checkpoint's env has VecEnv wrappers: pass env= (a fresh env of the same make)")
     venv = DummyVecEnv([_constant(cloudpickle.loads(sub["env"])) for sub in saved["sub_envs"]])

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ import pytest
 import torch as th
 from stable_baselines3.common.save_util import load_from_zip_file
 
-from sb3_tedqn.checkpoint import list_checkpoints
+from sb3_tedqn.checkpoint import list_checkpoints, write_manifest
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
@@ -109,9 +110,11 @@ def _killed_once(folder: Path, rng: random.Random) -> Path:
 
 
 def _edit_state(path: Path, edit) -> None:
+    """Change a checkpoint's state.pkl as if it had been written so (its manifest written again to match)."""
     state = pickle.loads(path.read_bytes())
     edit(state)
     path.write_bytes(pickle.dumps(state))
+    write_manifest(str(path.parent))
 
 
 def test_control_the_check_fails_without_the_eval_envs_state(uninterrupted, tmp_path):
@@ -182,6 +185,24 @@ def test_zoo_train_resume_continues_the_killed_run_into_its_folder(tmp_path):
     events.Reload()
     steps = [event.step for event in events.Scalars("rollout/exploration_rate")]
     assert steps == sorted(set(steps)) and steps[-1] >= 2_500  # continued past the kills
+
+
+def test_zoo_subproc_run_resumes_bit_for_bit(tmp_path):
+    """``--vec-env subproc`` with 2 envs: a run resumed from its last checkpoint (the final model deleted, as if
+    killed after it) ends as the uninterrupted run, monitor files included."""
+    subproc = ("--vec-env", "subproc", "-params", "n_envs:2", "learning_starts:500")
+    assert _zoo(tmp_path / "full", *subproc).wait() == 0, (tmp_path / "full" / "log.txt").read_text()
+    assert _zoo(tmp_path / "run", *subproc, "--checkpoint-freq", "1000").wait() == 0
+    run, full = tmp_path / "run" / "logs" / "tedqn" / "CartPole-v1_1", tmp_path / "full" / "logs" / "tedqn" / "CartPole-v1_1"
+    assert list_checkpoints(str(run / "checkpoints"))
+    (run / "CartPole-v1.zip").unlink()
+    assert _zoo(tmp_path / "run", *subproc, "--resume").wait() == 0, (tmp_path / "run" / "log.txt").read_text()
+    log = (tmp_path / "run" / "log.txt").read_text()
+    assert "Resuming" in log and "not restored" not in log
+    assert _different_tensors(full / "CartPole-v1.zip", run / "CartPole-v1.zip") == []
+    assert _same_evaluations(full / "evaluations.npz", run / "evaluations.npz")
+    for monitor in ("0.monitor.csv", "1.monitor.csv"):
+        assert _monitor_rows(run / monitor) == _monitor_rows(full / monitor), monitor
 
 
 def test_zoo_resume_of_a_run_killed_before_its_first_checkpoint_starts_over(tmp_path):
@@ -276,10 +297,11 @@ def _bit_flipping_env():
     return BitFlippingEnv(n_bits=4, continuous=False, max_steps=4)
 
 
-@pytest.mark.parametrize("case", ["n_steps", "vec_normalize", "her", "subproc"])
+@pytest.mark.parametrize("case", ["n_steps", "vec_normalize", "her", "subproc", "subproc_without_env_state"])
 def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
-    """Other buffers and env wrappers: an in-process resume from a mid-run checkpoint ends as the whole run
-    (and a SubprocVecEnv, which cannot be checkpointed, says so and differs)."""
+    """Other buffers and env wrappers: an in-process resume from a mid-run checkpoint ends as the whole run. A
+    SubprocVecEnv's sub-envs are saved and restored through its workers. Control: the same checkpoint with its
+    env state removed resumes with reset envs, says so, and differs."""
     from stable_baselines3 import HerReplayBuffer
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
@@ -291,7 +313,7 @@ def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
     def make_env():
         if case == "her":
             return DummyVecEnv([_bit_flipping_env])
-        if case == "subproc":
+        if case.startswith("subproc"):
             return make_vec_env("CartPole-v1", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
         env = make_vec_env("CartPole-v1", n_envs=2, seed=0)
         return VecNormalize(env, norm_reward=True) if case == "vec_normalize" else env
@@ -312,20 +334,22 @@ def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
     run.learn(1_200, callback=ResumableCheckpointCallback(400, str(tmp_path)))
     env.close()
     env = make_env()
-    if case == "subproc":
-        with pytest.warns(UserWarning, match="cannot be checkpointed"):
-            run.save_checkpoint(str(tmp_path / "between"))
+    if case == "subproc_without_env_state":
+        newest = sorted(tmp_path.glob("checkpoint_*_steps"), key=lambda p: int(p.name.split("_")[1]))[-1]
+        _edit_state(newest / "state.pkl", lambda state: state.update(env=None))
         with pytest.warns(UserWarning, match="not restored"):
             resumed = TEDQN.load_checkpoint(str(tmp_path), env=env)
     else:
-        resumed = TEDQN.load_checkpoint(str(tmp_path), env=env)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # nothing is reset
+            resumed = TEDQN.load_checkpoint(str(tmp_path), env=env)
     assert 400 <= resumed.num_timesteps < 1_200
     resumed.resume(callback=ResumableCheckpointCallback(400, str(tmp_path)))
     env.close()
     same = [
         th.equal(a, b) for a, b in zip(full.policy.state_dict().values(), resumed.policy.state_dict().values(), strict=True)
     ]
-    assert all(same) == (case != "subproc")
+    assert all(same) == (case != "subproc_without_env_state")
 
 
 def test_an_atari_env_is_restored_mid_episode():
