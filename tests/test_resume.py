@@ -291,6 +291,52 @@ def test_ray_retries_a_run_whose_worker_died_and_the_retry_resumes(tmp_path):
     assert _different_tensors(tmp_path / "local" / model, tmp_path / "ray" / model) == []
 
 
+def test_a_ray_grid_survives_the_loss_of_a_node(tmp_path):
+    """A two-node Ray cluster (``ray.cluster_utils.Cluster``, one CPU each, one shared folder) runs a grid of two
+    runs, one per node; the second node is removed once both runs have checkpointed. Its run is retried on the
+    head node and resumes from its checkpoint; every run ends equal to the same grid run locally."""
+    import threading
+
+    import ray
+    from ray.cluster_utils import Cluster
+
+    from sb3_tedqn.compare.grid import GridSpec, ray_executor, run_grid
+
+    grid = GridSpec(env="CartPole-v1", algos=("tedqn", "dqn"), seeds=(0,), n_timesteps=4_000, eval_freq=500,
+                    q_eval_freq=500, checkpoint_freq=500)  # fmt: skip
+    run_grid(grid, tmp_path / "local", workers=2, interval=1e9)
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+    node = cluster.add_node(num_cpus=1)
+    cluster.wait_for_nodes()
+    removed: list[bool] = []
+
+    def remove_the_node() -> None:
+        runs = tmp_path / "ray" / "runs"
+        patterns = [str(runs / algo / "seed0" / "logs" / "*" / "*" / "checkpoints") for algo in grid.algos]
+        deadline = time.time() + 300
+        while min(_newest_step(p) for p in patterns) < 0 and time.time() < deadline:
+            time.sleep(0.05)
+        cluster.remove_node(node)  # its raylet and workers die, and with them the training process it ran
+        removed.append(True)
+
+    remover = threading.Thread(target=remove_the_node)
+    remover.start()
+    try:
+        statuses = run_grid(grid, tmp_path / "ray", workers=2, executor=ray_executor(cluster.address), interval=1e9)
+    finally:
+        remover.join()
+        ray.shutdown()
+        cluster.shutdown()
+    assert removed
+    assert [status["state"] for status in statuses] == ["done", "done"], statuses
+    assert any("resumed_from" in status for status in statuses), statuses  # the lost node's run resumed
+    for algo in grid.algos:
+        local, remote = tmp_path / "local" / "runs" / algo / "seed0", tmp_path / "ray" / "runs" / algo / "seed0"
+        model = f"logs/{algo}/CartPole-v1_1/CartPole-v1.zip"
+        assert _different_tensors(local / model, remote / model) == []
+        assert (local / "result.json").read_text() == (remote / "result.json").read_text()
+
+
 def _bit_flipping_env():
     from stable_baselines3.common.envs import BitFlippingEnv
 
