@@ -291,6 +291,7 @@ def test_ray_retries_a_run_whose_worker_died_and_the_retry_resumes(tmp_path):
     assert _different_tensors(tmp_path / "local" / model, tmp_path / "ray" / model) == []
 
 
+@pytest.mark.slow  # two Ray nodes and three runs: minutes, more on a loaded machine (make test-all runs it)
 def test_a_ray_grid_survives_the_loss_of_a_node(tmp_path):
     """A two-node Ray cluster (``ray.cluster_utils.Cluster``, one CPU each, one shared folder) runs a grid of two
     runs, one per node; the second node is removed once both runs have checkpointed. Its run is retried on the
@@ -313,8 +314,10 @@ def test_a_ray_grid_survives_the_loss_of_a_node(tmp_path):
     def remove_the_node() -> None:
         runs = tmp_path / "ray" / "runs"
         patterns = [str(runs / algo / "seed0" / "logs" / "*" / "*" / "checkpoints") for algo in grid.algos]
-        deadline = time.time() + 300
-        while min(_newest_step(p) for p in patterns) < 0 and time.time() < deadline:
+        deadline = time.time() + 1_200
+        while min(_newest_step(p) for p in patterns) < 0:
+            if time.time() > deadline:
+                return  # the assertion below reports it: no node was removed
             time.sleep(0.05)
         cluster.remove_node(node)  # its raylet and workers die, and with them the training process it ran
         removed.append(True)
@@ -327,7 +330,7 @@ def test_a_ray_grid_survives_the_loss_of_a_node(tmp_path):
         remover.join()
         ray.shutdown()
         cluster.shutdown()
-    assert removed
+    assert removed, "both runs did not checkpoint within the deadline: the node was not removed"
     assert [status["state"] for status in statuses] == ["done", "done"], statuses
     assert any("resumed_from" in status for status in statuses), statuses  # the lost node's run resumed
     for algo in grid.algos:
