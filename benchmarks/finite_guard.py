@@ -3,12 +3,13 @@ What the non-finite guard (``check_finite=True``, the default) costs: whole Cart
 
     python benchmarks/finite_guard.py                 # 3 rounds of learn(20_000), TEDQN K = 3 and DQN
     python benchmarks/finite_guard.py --rounds 5 --timesteps 50000
+    python benchmarks/finite_guard.py --ops           # the guard's own operations, against SB3's steps
 
 Each run is ``learn()`` with the package's CartPole-v1 entry in this process, single-threaded torch, seed 0,
 no evaluation. In each round every algorithm runs with the guard on and off, in alternating order; the ratio
 is the median over rounds of (time with the guard / time without) within the same round. SB3's DQN is timed in
 each round too, as the reference the other benchmarks use. The guard reads the loss (already read for the log),
-the gradient norm that clipping returns, and ``np.isfinite`` on each env step's reward and observation.
+the gradient norm that clipping returns, and one float64 sum of each env step's reward and observation.
 """
 
 import argparse
@@ -39,12 +40,55 @@ def timed(make, timesteps: int) -> float:
     return time.perf_counter() - start
 
 
+def guard_ops(repeats: int) -> None:
+    """
+    The guard's own work, timed apart (robust on a loaded machine): per gradient step ``math.isfinite`` of the
+    loss and the gradient norm's ``.item()`` (the clipping returns it anyway), per env step a float64 sum of the
+    reward and of the observation; each against SB3's DQN gradient step and env step, timed in the same process.
+    """
+    import math
+    import timeit
+
+    import numpy as np
+
+    plain = {k: v for k, v in entry().items() if k not in ("n_targets", "target_decay", "target_mix", "policy")}
+    model = SB3DQN("MlpPolicy", "CartPole-v1", seed=0, **plain)
+    model.learn(2_000)  # a filled buffer, past learning_starts
+    step = lambda: model.train(gradient_steps=50, batch_size=model.batch_size)  # noqa: E731
+    train = min(timeit.repeat(step, number=1, repeat=repeats)) / 50
+    env = model.get_env()
+    obs = env.reset()
+
+    def env_step() -> None:
+        nonlocal obs
+        action, _ = model.predict(obs)
+        obs, _, _, _ = env.step(action)
+
+    rollout = min(timeit.repeat(env_step, number=200, repeat=repeats)) / 200
+    loss, norm = th.tensor(0.5), th.tensor(3.0)
+    reward, observation = np.ones(1, dtype=np.float32), np.ones((1, 4), dtype=np.float32)
+    n = 20_000
+    checks = lambda: (math.isfinite(loss.item()), math.isfinite(norm.item()))  # noqa: E731
+    per_gradient = min(timeit.repeat(checks, number=n, repeat=repeats)) / n
+    per_gradient -= min(timeit.repeat(lambda: loss.item(), number=n, repeat=repeats)) / n  # read for the log anyway
+    sums = lambda: (math.isfinite(reward.sum(dtype=np.float64)), math.isfinite(observation.sum(dtype=np.float64)))  # noqa: E731
+    per_env = min(timeit.repeat(sums, number=n, repeat=repeats)) / n  # what _check_env_output does
+    print(f"SB3 DQN gradient step {train * 1e6:.1f} us; the guard adds {per_gradient * 1e6:.2f} us "
+          f"({per_gradient / train:.2%})")  # fmt: skip
+    print(f"SB3 DQN env step (predict + step) {rollout * 1e6:.1f} us; the guard adds {per_env * 1e6:.2f} us "
+          f"({per_env / rollout:.2%})")  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--timesteps", type=int, default=20_000)
+    parser.add_argument("--ops", action="store_true", help="time the guard's own operations apart (robust to load)")
     args = parser.parse_args()
     th.set_num_threads(1)
+    if args.ops:
+        guard_ops(max(args.rounds, 3))
+        return
     base = entry()
     ensemble = {k: base[k] for k in ("n_targets", "target_decay", "target_mix")}
     plain = {k: v for k, v in base.items() if k not in ensemble and k != "policy"}

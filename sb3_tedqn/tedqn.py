@@ -438,14 +438,16 @@ class TEDQN(SB3DQN):
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def _check_env_output(self, new_obs: np.ndarray | dict[str, np.ndarray], reward: np.ndarray) -> None:
-        if not np.isfinite(reward).all():
+        # One float64 sum per array (a NaN or an infinity anywhere makes it non-finite; float32 values cannot
+        # overflow it), the element-wise search only once something is found
+        if not math.isfinite(reward.sum(dtype=np.float64)):
             env = int(np.flatnonzero(~np.isfinite(reward))[0])
             raise NonFiniteError(
                 f"{type(self).__name__}: the env returned a non-finite reward ({reward[env]}) from env {env}, at env "
                 f"step {self.num_timesteps}; it was not stored. Pass check_finite=False for SB3's behaviour."
             )
         for key, obs in new_obs.items() if isinstance(new_obs, dict) else [(None, new_obs)]:
-            if obs.dtype.kind == "f" and not np.isfinite(obs).all():
+            if obs.dtype.kind == "f" and not math.isfinite(obs.sum(dtype=np.float64)):
                 name = "an observation" if key is None else f"observation {key!r}"
                 raise NonFiniteError(
                     f"{type(self).__name__}: the env returned {name} holding a NaN or infinity, at env step "
