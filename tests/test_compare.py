@@ -328,3 +328,22 @@ def test_sweep_compares_with_a_reference_run_at_one_value(tmp_path):
     # tedqn@0.5 against dqn, pairs counted: -100 beats all 3, -105 beats all 3, -140 beats none: 6 / 9
     assert rows[("tedqn", 0.5)]["p_over_dqn"]["point"] == pytest.approx(6 / 9)
     assert "p_over_dqn" not in rows[("dqn", 1.0)]
+
+
+def test_summary_across_grids_is_rendered_from_their_reports(tmp_path):
+    """The cross-task summary quotes each grid's committed report.json exactly and reads a win, a loss or a tie
+    from the interval alone."""
+    from sb3_tedqn.compare.summary import make_summary, verdict
+
+    grids = [ROOT / "docs" / "results" / "CartPole-v1", ROOT / "docs" / "results" / "MountainCar-v0"]
+    make_summary(grids, tmp_path)
+    table = (tmp_path / "summary.md").read_text()
+    for grid in grids:
+        report = json.loads((grid / "report.json").read_text())
+        poi = report["intervals"]["probability_of_improvement"]["dqn"]
+        expected = f"| {report['env']} | dqn | {poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}] |"
+        assert expected in table
+    assert "| CartPole-v1 | dqn | 0.85 [0.72, 0.96] | TEDQN better |" in table
+    assert "| MountainCar-v0 | dqn | 0.09 [0.00, 0.25] | TEDQN worse |" in table
+    assert verdict([0.45, 0.9]) == "tie" and verdict([0.51, 0.9]) == "TEDQN better" and verdict([0.1, 0.49]) == "TEDQN worse"
+    assert (tmp_path / "summary.png").stat().st_size > 10_000

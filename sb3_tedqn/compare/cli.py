@@ -58,6 +58,13 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument("out")
     report.add_argument("--bootstrap-reps", type=int, default=2000)
     report.add_argument(
+        "--summary",
+        nargs="+",
+        default=None,
+        metavar="GRID",
+        help="instead: one summary across the GRID folders' report.json (P(TEDQN > X), IQM) into OUT/summary.*",
+    )
+    report.add_argument(
         "--first-seeds",
         type=int,
         default=None,
@@ -82,6 +89,15 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str]) -> None:
     args = _parser().parse_args(list(argv))
+    if args.command == "report" and args.summary:
+        from sb3_tedqn.compare.summary import make_summary
+
+        try:
+            make_summary(args.summary, args.out)
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            sys.exit(2)
+        return
     if args.command == "report" and not (Path(args.out) / "grid.json").is_file():
         message = f"error: report: {args.out} holds no grid (no grid.json); give the --out folder of a compare run"
         print(message, file=sys.stderr)
