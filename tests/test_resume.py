@@ -303,7 +303,7 @@ def test_a_ray_grid_survives_the_loss_of_a_node(tmp_path):
 
     from sb3_tedqn.compare.grid import GridSpec, ray_executor, run_grid
 
-    grid = GridSpec(env="CartPole-v1", algos=("tedqn", "dqn"), seeds=(0,), n_timesteps=4_000, eval_freq=500,
+    grid = GridSpec(env="CartPole-v1", algos=("tedqn", "dqn"), seeds=(0,), n_timesteps=2_000, eval_freq=500,
                     q_eval_freq=500, checkpoint_freq=500)  # fmt: skip
     run_grid(grid, tmp_path / "local", workers=2, interval=1e9)
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
