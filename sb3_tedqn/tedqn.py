@@ -419,7 +419,9 @@ class TEDQN(SB3DQN):
         ]:
             if not finite(tensor):
                 return f"the loss is {loss}: first non-finite: {name}"
-        bad = [name for name, param in self.policy.named_parameters() if not bool(th.isfinite(param).all())]
+        from sb3_tedqn.checkpoint import non_finite_parameters
+
+        bad = non_finite_parameters(self)
         if bad:
             return f"the loss is {loss}: first non-finite: the parameters ({', '.join(bad[:3])})"
         return f"the loss is {loss}: first non-finite: the online Q-values (overflow)"
