@@ -7,11 +7,11 @@ install:  ## set up a fresh checkout (virtual environment in .venv)
 	python3 -m venv .venv && . .venv/bin/activate && pip install -q --upgrade pip \
 	  && pip install -q -c constraints.txt torch==2.13.0 && pip install -q -c constraints.txt -e ".[dev,box2d]"
 
-test:  ## the test suite CI runs (slow tests deselected)
-	$(PY) -m pytest -q
+test:  ## the test suite CI runs (slow tests deselected), two workers side by side
+	$(PY) -m pytest -q -n 2 --dist loadgroup
 
 test-all:  ## every test, the slow ones too
-	$(PY) -m pytest -q -m ""
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m ""
 
 lint:
 	$(PY) -m ruff check sb3_tedqn tests examples benchmarks docs/conf.py

@@ -192,6 +192,7 @@ def test_other_flags_on_the_same_out_are_refused(tmp_path):
         run_grid(GridSpec(algos=("dqn",), seeds=(0,), **TINY), tmp_path)
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time: a second ray.init may join the first
 def test_ray_backend(tmp_path):
     import ray  # the tests extra installs it: no skip
 

@@ -187,6 +187,7 @@ def test_zoo_train_resume_continues_the_killed_run_into_its_folder(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] >= 2_500  # continued past the kills
 
 
+@pytest.mark.slow  # two zoo runs of 2 subprocess envs: minutes (the in-process subproc resume tests below run in CI)
 def test_zoo_subproc_run_resumes_bit_for_bit(tmp_path):
     """``--vec-env subproc`` with 2 envs: a run resumed from its last checkpoint (the final model deleted, as if
     killed after it) ends as the uninterrupted run, monitor files included."""
@@ -231,6 +232,7 @@ GRID_ARGS = ["-m", "sb3_tedqn", "compare", "--env", "CartPole-v1", "--algos", "t
              "-n", "5000", "--eval-freq", "500", "--checkpoint-freq", "500", "--workers", "2"]  # fmt: skip
 
 
+@pytest.mark.slow  # four 5,000-step runs: minutes (test_compare's interrupted-grid tests resume a grid in CI)
 def test_a_killed_grid_resumes_its_unfinished_runs_from_their_checkpoints(tmp_path):
     assert _start([*GRID_ARGS, "--out", str(tmp_path / "full")], tmp_path / "full.txt").wait() == 0
     out = tmp_path / "killed"
@@ -251,6 +253,8 @@ def test_a_killed_grid_resumes_its_unfinished_runs_from_their_checkpoints(tmp_pa
         assert not list(run.glob("logs/*/*/checkpoints"))  # a finished run's checkpoints are deleted
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time: a second ray.init may join the first
+@pytest.mark.slow  # minutes (test_compare's Ray backend test runs a Ray grid in CI)
 def test_ray_retries_a_run_whose_worker_died_and_the_retry_resumes(tmp_path):
     """The Ray worker that runs a grid task is SIGKILLed (a preempted node): Ray retries the task, and the retry
     resumes the run from its checkpoint, ending as the same run on the local backend."""
@@ -291,6 +295,7 @@ def test_ray_retries_a_run_whose_worker_died_and_the_retry_resumes(tmp_path):
     assert _different_tensors(tmp_path / "local" / model, tmp_path / "ray" / model) == []
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time: a second ray.init may join the first
 @pytest.mark.slow  # two Ray nodes and three runs: minutes, more on a loaded machine (make test-all runs it)
 def test_a_ray_grid_survives_the_loss_of_a_node(tmp_path):
     """A two-node Ray cluster (``ray.cluster_utils.Cluster``, one CPU each, one shared folder) runs a grid of two

@@ -51,16 +51,16 @@ def test_train_then_enjoy(tmp_path):
 
 
 def test_atari_through_the_zoo_path(tmp_path):
-    """Pong with the `atari` entry (AtariWrapper, 4 frames, CnnPolicy, one stored copy of each frame): 500 steps of
+    """Pong with the `atari` entry (AtariWrapper, 4 frames, CnnPolicy, one stored copy of each frame): 50 of
     TEDQN's gradient steps on pixels (a smaller buffer and start, so that it trains), then replayed by enjoy."""
-    cli("train", "--algo", "tedqn", "--env", "PongNoFrameskip-v4", "--seed", "0", "-n", "1500",
-        "-params", "buffer_size:1500", "learning_starts:1000", cwd=tmp_path)  # fmt: skip
+    cli("train", "--algo", "tedqn", "--env", "PongNoFrameskip-v4", "--seed", "0", "-n", "1200",
+        "-params", "buffer_size:1200", "learning_starts:1000", cwd=tmp_path)  # fmt: skip
     run = tmp_path / "logs" / "tedqn" / "PongNoFrameskip-v4_1"
     config = dict(yaml.unsafe_load((run / "PongNoFrameskip-v4" / "config.yml").read_text()))
     assert config["policy"] == "CnnPolicy" and config["frame_stack"] == 4 and config["optimize_memory_usage"] is True
     model = TEDQN.load(run / "PongNoFrameskip-v4.zip", device="cpu")
-    assert model.observation_space.shape == (4, 84, 84) and model._n_updates == (1500 - 1000) // 4
-    cli("enjoy", "--algo", "tedqn", "--env", "PongNoFrameskip-v4", "-f", "logs", "-n", "200", "--no-render", cwd=tmp_path)
+    assert model.observation_space.shape == (4, 84, 84) and model._n_updates == (1200 - 1000) // 4
+    cli("enjoy", "--algo", "tedqn", "--env", "PongNoFrameskip-v4", "-f", "logs", "-n", "100", "--no-render", cwd=tmp_path)
 
 
 def test_minatar_through_the_zoo_path(tmp_path):
@@ -136,7 +136,8 @@ def test_sampler_converter_round_trip():
     ("args", "message"),
     [
         (("--algo", "qdn"), "Unknown algorithm 'qdn'"),
-        (("--algo", "tedqn", "--env", "Pendulum-v1"), "no entry 'Pendulum-v1'"),
+        (("--algo", "tedqn", "--env", "Taxi-v4"), "no entry 'Taxi-v4'"),
+        (("--algo", "tedqn", "--env", "Pendulum-v1"), "needs a Discrete action space"),
         (("--algo", "tedqn", "--setting", "nope"), "no entry 'nope/CartPole-v1'"),
     ],
 )

@@ -12,6 +12,7 @@ DQN). Exit code 0 only if every class passes.
 """
 
 import argparse
+import fcntl
 import os
 import subprocess
 import sys
@@ -34,16 +35,20 @@ def sb3_tests(cache: Path | None = None) -> Path:
     if (source / "tests").is_dir():
         return source
     folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=folder) as download:
+    with open(folder / ".lock", "w") as lock, tempfile.TemporaryDirectory(dir=folder) as download:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # test workers side by side: one downloads, the others wait for it
+        if (source / "tests").is_dir():
+            return source
         subprocess.run(
             [sys.executable, "-m", "pip", "download", "-q", "--no-deps", "--no-binary", ":all:",
              f"stable-baselines3=={version}", "-d", download],
             check=True,
         )  # fmt: skip
-        (archive,) = Path(download).glob("stable_baselines3-*.tar.gz")
+        (archive,) = Path(download).glob("stable_baselines3-*.tar.gz")  # then unpacked beside it
         with tarfile.open(archive) as tar:
             members = [m for m in tar.getmembers() if m.name.split("/")[1:2] in (["tests"], ["pyproject.toml"])]
-            tar.extractall(folder, members=members, filter="data")
+            tar.extractall(download, members=members, filter="data")
+        os.replace(Path(download) / source.name, source)  # whole or absent: a worker side by side never sees half
     return source
 
 
