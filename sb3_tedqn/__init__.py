@@ -3,6 +3,7 @@
 from sb3_tedqn.baselines import ADQN, ALGOS, DDQN, DQN, DSN, EDQN
 from sb3_tedqn.buffers import DictNextActionReplayBuffer, NextActionReplayBuffer
 from sb3_tedqn.checkpoint import ResumableCheckpointCallback
+from sb3_tedqn.prioritized import PrioritizedReplayBuffer
 from sb3_tedqn.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, TEDQNPolicy
 from sb3_tedqn.tedqn import TEDQN
 
@@ -21,6 +22,7 @@ __all__ = [
     "MlpPolicy",
     "MultiInputPolicy",
     "NextActionReplayBuffer",
+    "PrioritizedReplayBuffer",
     "ResumableCheckpointCallback",
     "TEDQNPolicy",
 ]

@@ -12,9 +12,11 @@ from stable_baselines3.dqn.policies import QNetwork
 from torch import nn
 from torch.func import functional_call, vmap
 
+from sb3_tedqn.dueling import DuelingAggregation
 from sb3_tedqn.targets import recency_weights
 
-# Parameter-free modules that act elementwise, so they can be applied to a [K, batch, features] tensor.
+# Parameter-free modules that act elementwise (or, as the dueling head's last step, along the last dimension),
+# so they can be applied to a [K, batch, features] tensor.
 _ELEMENTWISE = (
     nn.ReLU, nn.ReLU6, nn.LeakyReLU, nn.ELU, nn.SELU, nn.CELU, nn.GELU, nn.SiLU, nn.Mish, nn.Tanh,
     nn.Sigmoid, nn.Softplus, nn.Hardtanh, nn.Hardswish, nn.Hardsigmoid, nn.Identity,
@@ -30,7 +32,7 @@ def _mlp_layers(template: nn.Module) -> list[nn.Module] | None:
     if any(True for _ in extractor.parameters()) or any(True for _ in extractor.buffers()):
         return None
     layers = list(q_net)
-    if not all(isinstance(layer, (nn.Linear, *_ELEMENTWISE)) for layer in layers):
+    if not all(isinstance(layer, (nn.Linear, *_ELEMENTWISE, DuelingAggregation)) for layer in layers):
         return None
     return layers
 

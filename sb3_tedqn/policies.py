@@ -2,13 +2,20 @@
 
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, NatureCNN
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    CombinedExtractor,
+    FlattenExtractor,
+    NatureCNN,
+)
 from stable_baselines3.common.type_aliases import Schedule
-from stable_baselines3.dqn.policies import DQNPolicy
+from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
+from sb3_tedqn.dueling import DuelingQNetwork
 from sb3_tedqn.ensemble import TargetEnsemble
 
 
@@ -18,6 +25,7 @@ class TEDQNPolicy(DQNPolicy):
     ``n_targets`` snapshots. Arguments are those of ``stable_baselines3.dqn.policies.DQNPolicy``, plus:
 
     :param n_targets: K, the number of target snapshots (set by the algorithm from its ``n_targets``)
+    :param dueling: a dueling head (``DuelingQNetwork``) for the online network and every target snapshot
     """
 
     target_ensemble: TargetEnsemble
@@ -35,7 +43,11 @@ class TEDQNPolicy(DQNPolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         n_targets: int | None = None,
+        dueling: bool = False,
     ) -> None:
+        if not isinstance(dueling, (bool, np.bool_)):
+            raise ValueError(f"`policy_kwargs['dueling']` must be a bool, got {dueling!r}")
+        self.dueling = bool(dueling)
         if n_targets is None:
             raise ValueError(
                 f"{type(self).__name__} needs `n_targets`. If you are loading a model saved by sb3_tedqn "
@@ -55,13 +67,19 @@ class TEDQNPolicy(DQNPolicy):
             optimizer_kwargs=optimizer_kwargs,
         )
 
+    def make_q_net(self) -> QNetwork:
+        if not self.dueling:
+            return super().make_q_net()
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return DuelingQNetwork(**net_args).to(self.device)
+
     def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)
         self.target_ensemble = TargetEnsemble(self.q_net_target, self.n_targets)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(n_targets=self.n_targets)
+        data.update(n_targets=self.n_targets, dueling=self.dueling)
         return data
 
 
@@ -84,6 +102,7 @@ class CnnPolicy(TEDQNPolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         n_targets: int | None = None,
+        dueling: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -97,6 +116,7 @@ class CnnPolicy(TEDQNPolicy):
             optimizer_class,
             optimizer_kwargs,
             n_targets,
+            dueling,
         )
 
 
@@ -116,6 +136,7 @@ class MultiInputPolicy(TEDQNPolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         n_targets: int | None = None,
+        dueling: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -129,4 +150,5 @@ class MultiInputPolicy(TEDQNPolicy):
             optimizer_class,
             optimizer_kwargs,
             n_targets,
+            dueling,
         )

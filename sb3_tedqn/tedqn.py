@@ -28,6 +28,14 @@ from sb3_tedqn.buffers import (
     NStepNextActionReplayBuffer,
     _NextActionMixin,
 )
+from sb3_tedqn.prioritized import (
+    PRIORITIZED_BUFFERS,
+    PRIORITY_ARGUMENTS,
+    PrioritizedDictReplayBuffer,
+    PrioritizedNStepReplayBuffer,
+    PrioritizedReplayBuffer,
+    _PrioritizedMixin,
+)
 from sb3_tedqn.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, TEDQNPolicy
 from sb3_tedqn.targets import ESTIMATORS, NEEDS_NEXT_ACTION, NEEDS_ONLINE_NEXT, blended_target, td_target, temporal_ensemble
 
@@ -261,6 +269,16 @@ class TEDQN(SB3DQN):
         user's SB3 buffer class, HER included) replaced by its next-action subclass. Returns whether n-step
         returns were set up here (SB3 would otherwise warn that a custom buffer class ignores ``n_steps``).
         """
+        if isinstance(self.replay_buffer_class, type) and issubclass(self.replay_buffer_class, PRIORITIZED_BUFFERS):
+            return self._choose_prioritized_buffer()
+        if isinstance(self.replay_buffer_class, type) and issubclass(self.replay_buffer_class, HerReplayBuffer):
+            asked = sorted(PRIORITY_ARGUMENTS.intersection(self.replay_buffer_kwargs or {}))
+            if asked:
+                raise ValueError(
+                    f"`replay_buffer_kwargs` has {', '.join(asked)}, arguments of PrioritizedReplayBuffer, but "
+                    "HerReplayBuffer cannot be prioritized: HER relabels goals at sampling time, so a stored "
+                    "transition has no fixed TD error. Use one or the other."
+                )
         if not self.needs_next_actions:
             return False
         chosen, n_step_setup = self.replay_buffer_class, False
@@ -286,6 +304,20 @@ class TEDQN(SB3DQN):
         self.replay_buffer_class = chosen
         # (a model loaded from a file: its n-step buffer was set up here when it was created)
         return n_step_setup or (issubclass(chosen, NStepNextActionReplayBuffer) and "n_steps" in self.replay_buffer_kwargs)
+
+    def _choose_prioritized_buffer(self) -> bool:
+        """``PrioritizedReplayBuffer``: its variant for Dict observations or n-step returns (see ``_choose_replay_buffer``)."""
+        dict_obs = isinstance(self.observation_space, spaces.Dict)
+        if dict_obs and self.n_steps > 1:
+            raise UnsupportedSpaceError("N-step returns are not supported for Dict observation spaces yet.")
+        if self.n_steps > 1:
+            self.replay_buffer_class = PrioritizedNStepReplayBuffer
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "n_steps": self.n_steps, "gamma": self.gamma}
+            return True
+        if self.replay_buffer_class is PrioritizedNStepReplayBuffer:  # a model loaded from a file: set up already
+            return "n_steps" in self.replay_buffer_kwargs
+        self.replay_buffer_class = PrioritizedDictReplayBuffer if dict_obs else PrioritizedReplayBuffer
+        return False
 
     def _setup_model(self) -> None:
         self._check_fixed_arguments()
@@ -316,6 +348,7 @@ class TEDQN(SB3DQN):
         # what the mix needs, decided once (read at every gradient step)
         self._need_online_next = not NEEDS_ONLINE_NEXT.isdisjoint(self.target_mix)
         self._need_next_actions = self.needs_next_actions
+        self._prioritized = isinstance(self.replay_buffer, _PrioritizedMixin)
 
     def _on_step(self) -> None:
         super()._on_step()
@@ -380,7 +413,10 @@ class TEDQN(SB3DQN):
 
         # Q-values of the actions taken, and the Huber loss as in DQN
         current_q = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
-        loss = F.smooth_l1_loss(current_q, target_q)
+        if self._prioritized:  # each sample's loss weighted by its importance-sampling weight
+            loss = (replay_data.weights * F.smooth_l1_loss(current_q, target_q, reduction="none")).mean()
+        else:
+            loss = F.smooth_l1_loss(current_q, target_q)
         return loss, current_q, target_q, values, member_q
 
     def _optimizer_step(self) -> None:
@@ -476,6 +512,8 @@ class TEDQN(SB3DQN):
             else self._one
         )
         step_loss, optimizer_step = self._train_step_functions()
+        if self._prioritized:
+            self.replay_buffer.anneal(self._current_progress_remaining)  # type: ignore[union-attr]
         # compiled: ε as a tensor, so that its changes do not recompile
         exploration_rate = (
             th.tensor(self.exploration_rate, device=self.device) if self.compile_train_step else self.exploration_rate
@@ -495,6 +533,8 @@ class TEDQN(SB3DQN):
             self.policy.optimizer.zero_grad()
             loss.backward()
             optimizer_step()
+            if self._prioritized:  # |y - Q(s, a)| of the target trained on, before this step
+                self.replay_buffer.update_priorities(replay_data.leaves, target_q - current_q.detach())  # type: ignore[union-attr]
 
         if gradient_steps > 0:  # the diagnostics of the last gradient step, computed when the logs are written
             self._last_step = (replay_data, discounts, current_q.detach(), target_q, values, member_q, weights)
@@ -606,6 +646,7 @@ class TEDQN(SB3DQN):
             "_compiled_step",
             "_need_online_next",
             "_need_next_actions",
+            "_prioritized",
             "_gradient_step",
         ]
 

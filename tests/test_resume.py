@@ -351,16 +351,19 @@ def _bit_flipping_env():
     return BitFlippingEnv(n_bits=4, continuous=False, max_steps=4)
 
 
-@pytest.mark.parametrize("case", ["n_steps", "vec_normalize", "her", "subproc", "subproc_without_env_state"])
+@pytest.mark.parametrize(
+    "case", ["n_steps", "vec_normalize", "her", "subproc", "subproc_without_env_state", "per_dueling", "per_reset_priorities"]
+)
 def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
     """Other buffers and env wrappers: an in-process resume from a mid-run checkpoint ends as the whole run. A
-    SubprocVecEnv's sub-envs are saved and restored through its workers. Control: the same checkpoint with its
-    env state removed resumes with reset envs, says so, and differs."""
+    SubprocVecEnv's sub-envs are saved and restored through its workers; prioritized replay's priorities travel
+    in the checkpoint. Controls: the same checkpoint with its env state removed resumes with reset envs, says so,
+    and differs; so does a prioritized run whose priorities are reset to uniform after loading."""
     from stable_baselines3 import HerReplayBuffer
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
-    from sb3_tedqn import TEDQN, ResumableCheckpointCallback
+    from sb3_tedqn import TEDQN, PrioritizedReplayBuffer, ResumableCheckpointCallback
 
     th.set_num_threads(1)
 
@@ -378,6 +381,8 @@ def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
         kwargs["n_steps"] = 3
     if case == "her":
         kwargs.update(replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=dict(n_sampled_goal=2))
+    if case.startswith("per"):
+        kwargs.update(replay_buffer_class=PrioritizedReplayBuffer, policy_kwargs=dict(net_arch=[16], dueling=True))
     policy = "MultiInputPolicy" if case == "her" else "MlpPolicy"
     env = make_env()
     full = TEDQN(policy, env, **kwargs)
@@ -398,12 +403,17 @@ def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
             warnings.simplefilter("error")  # nothing is reset
             resumed = TEDQN.load_checkpoint(str(tmp_path), env=env)
     assert 400 <= resumed.num_timesteps < 1_200
+    if case == "per_reset_priorities":
+        tree = resumed.replay_buffer.tree
+        tree.update(np.flatnonzero(tree.leaves > 0), np.ones(np.count_nonzero(tree.leaves > 0)))
     resumed.resume(callback=ResumableCheckpointCallback(400, str(tmp_path)))
     env.close()
     same = [
         th.equal(a, b) for a, b in zip(full.policy.state_dict().values(), resumed.policy.state_dict().values(), strict=True)
     ]
-    assert all(same) == (case != "subproc_without_env_state")
+    assert all(same) == (case not in ("subproc_without_env_state", "per_reset_priorities"))
+    if case == "per_dueling":
+        assert np.array_equal(full.replay_buffer.tree.leaves, resumed.replay_buffer.tree.leaves)
 
 
 def test_an_atari_env_is_restored_mid_episode():
