@@ -18,12 +18,12 @@ import argparse
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import yaml
 
 from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, register, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import check_env, entry_name, parse_zoo_params, resolve_entry
+from sb3_tedqn.zoo.hyperparams import PACKAGE_KEYS, check_env, entry_name, parse_zoo_params, resolve_entry
 
 
 #: What ``--help`` of the zoo's subcommands shows first: this package's own flags and algorithms, then the zoo's help
@@ -79,6 +79,10 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
         overrides = parse_zoo_params(known.hyperparams)
         if overrides:  # rl_zoo3 applies them; check them here first, so that a bad value stops before training
             validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting, overrides=overrides)
+            ours = {key: value for key, value in overrides.items() if key in PACKAGE_KEYS}
+            if ours:  # this package's keys (per, dueling, ...) go into the entry, not to rl_zoo3's -params
+                entry = {**entry, **ours}
+                rest = _without_params(rest, ours)
         resolved = resolve_entry(entry, known.n_timesteps)
         shared_entry = known.env.startswith("MinAtar/")  # the file's `minatar` entry, which rl_zoo3 does not know
         if (
@@ -95,6 +99,23 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
                 del rest[index : index + 2]
         rest += ["-conf", path]
     return rest
+
+
+def _without_params(argv: list[str], keys: Iterable[str]) -> list[str]:
+    """``argv`` without the ``-params`` items of ``keys`` (and without ``-params`` once it has no item left)."""
+    flags = {"-params", "--hyperparams"}
+    out, in_params, dropped = [], False, tuple(f"{key}:" for key in keys)
+    for item in argv:
+        if item in flags:
+            in_params = True
+            out.append(item)
+            continue
+        if in_params and item.startswith("-"):
+            in_params = False
+        if in_params and item.startswith(dropped):
+            continue
+        out.append(item)
+    return [item for i, item in enumerate(out) if item not in flags or (i + 1 < len(out) and not out[i + 1].startswith("-"))]
 
 
 def _pop_resume_flags(argv: list[str]) -> tuple[int, bool, list[str]]:

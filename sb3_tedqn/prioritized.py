@@ -27,13 +27,15 @@ class SumTree:
     Sums over ``size`` non-negative leaves in a tree of branching ``branching``, stored level by level as flat
     arrays (``levels[0]`` the leaves, each next level the sums of ``branching`` consecutive entries of the one
     below, the last one at most ``branching`` long). Every operation is vectorised over a batch of leaves: the
-    only Python loop is over the levels (3 for a million leaves with the default branching of 128).
+    only Python loop is over the levels (4 for a million leaves with the default branching of 32, the fastest of
+    16, 32 and 128 measured by benchmarks/prioritized_replay.py).
 
     ``find`` maps values in [0, total) to the leaf whose prefix-sum interval holds each (so leaf i is found with
-    probability leaf_i / total for a uniform value); ``min`` is the smallest positive leaf.
+    probability leaf_i / total for a uniform value); ``min`` is the smallest positive leaf, kept up to date with
+    its index (a search over every leaf only when that leaf itself is updated).
     """
 
-    def __init__(self, size: int, branching: int = 128) -> None:
+    def __init__(self, size: int, branching: int = 32) -> None:
         if size < 1 or branching < 2:
             raise ValueError(f"SumTree needs size >= 1 and branching >= 2, got {size}, {branching}")
         self.size, self.branching = size, branching
@@ -42,8 +44,7 @@ class SumTree:
             lengths[-1] = -(-lengths[-1] // branching) * branching  # padded with zero leaves to whole groups
             lengths.append(lengths[-1] // branching)
         self.levels = [np.zeros(length) for length in lengths]
-        # the smallest positive leaf of each group of leaves (+inf for a group without one)
-        self._group_min = np.full(lengths[1] if len(lengths) > 1 else 1, np.inf)
+        self._min, self._argmin = np.inf, -1  # the smallest positive leaf and its index (-1: none)
 
     @property
     def leaves(self) -> np.ndarray:
@@ -53,7 +54,7 @@ class SumTree:
         return float(self.levels[-1].sum())
 
     def min(self) -> float:
-        return float(self._group_min.min())
+        return self._min
 
     def update(self, leaves: np.ndarray, values: np.ndarray) -> None:
         """Set ``levels[0][leaves] = values`` (each leaf at most once) and the sums above them."""
@@ -62,12 +63,16 @@ class SumTree:
         for below, level in zip(self.levels[:-1], self.levels[1:], strict=True):
             groups = groups // self.branching
             level[groups] = below.reshape(-1, self.branching)[groups].sum(axis=1)
-        if len(self.levels) == 1:
-            positive = self.levels[0][self.levels[0] > 0]
-            self._group_min[0] = positive.min() if positive.size else np.inf
+        if (leaves == self._argmin).any():  # the smallest leaf changed: search them all (rare: it is seldom sampled)
+            positive = np.where(self.levels[0] > 0, self.levels[0], np.inf)
+            self._argmin = int(positive.argmin())
+            self._min = float(positive[self._argmin])
+            if self._min == np.inf:
+                self._argmin = -1
         else:
-            members = self.levels[0].reshape(-1, self.branching)[leaves // self.branching]
-            self._group_min[leaves // self.branching] = np.where(members > 0, members, np.inf).min(axis=1)
+            smallest = int(np.where(values > 0, values, np.inf).argmin())
+            if 0 < values[smallest] < self._min:
+                self._min, self._argmin = float(values[smallest]), int(leaves[smallest])
 
     def find(self, values: np.ndarray) -> np.ndarray:
         """The leaf of each value in [0, total): the first leaf whose inclusive prefix sum exceeds the value."""

@@ -258,3 +258,42 @@ def test_exploration_steps_and_fraction_together_are_refused(tmp_path):
     path.write_text(yaml.safe_dump({"paper/CartPole-v1": entry}))
     with pytest.raises(HyperparameterError, match="not both"):
         validate_hyperparams(path, ZOO_ALGOS["tedqn"], "CartPole-v1", "paper")
+
+
+def test_per_and_dueling_keys_from_params_and_grid_variants(tmp_path):
+    """`per` and `dueling` reach the model: from -params (folded into the entry, not passed on to rl_zoo3's
+    -params) and from a grid variant; the strings they set evaluate in rl_zoo3's namespace as rl_zoo3 does."""
+    from rl_zoo3 import exp_manager
+
+    from sb3_tedqn.cli import prepare_train_argv
+    from sb3_tedqn.compare.grid import GridSpec, run_entry, validate_grid
+    from sb3_tedqn.prioritized import PrioritizedReplayBuffer
+    from sb3_tedqn.zoo import register
+
+    register()
+    argv = prepare_train_argv(["--algo", "ddqn", "--env", "CartPole-v1", "-params", "per:dict(alpha=0.5)", "dueling:True",
+                               "gamma:0.9"])  # fmt: skip
+    assert argv[argv.index("-params") + 1 :][:1] == ["gamma:0.9"] and "dueling:True" not in argv
+    written = yaml.safe_load(open(argv[argv.index("-conf") + 1]))["CartPole-v1"]
+    grid = GridSpec(env="CartPole-v1", algos=("tedqn@per=true,dueling=true",), seeds=(0,), n_timesteps=1_000)
+    validate_grid(grid)
+    from_variant = run_entry(grid, "tedqn@per=true,dueling=true", str(tmp_path))
+    for entry, kwargs in [(written, {"alpha": 0.5}), (from_variant, None)]:
+        assert "per" not in entry and "dueling" not in entry
+        assert eval(entry["replay_buffer_class"], vars(exp_manager)) is PrioritizedReplayBuffer
+        assert eval(entry["policy_kwargs"], vars(exp_manager))["dueling"] is True
+        assert eval(entry["policy_kwargs"], vars(exp_manager))["net_arch"] == [64, 64]  # the entry's own kept
+        assert entry.get("replay_buffer_kwargs") == kwargs
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        (("per:dict(alpah=0.5)",), "unknown argument 'alpah' of PrioritizedReplayBuffer"),
+        (("per:True", "replay_buffer_class:'HerReplayBuffer'"), "prioritized replay replaces the replay buffer"),
+        (("dueling:1",), "key 'dueling': expected true or false"),
+    ],
+)
+def test_per_and_dueling_keys_are_checked(tmp_path, params, message):
+    result = cli("train", "--algo", "tedqn", "--env", "CartPole-v1", "-params", *params, cwd=tmp_path, check=False)
+    assert result.returncode == 2 and message in result.stderr, result.stderr

@@ -17,6 +17,7 @@ from typing import Any
 
 import yaml
 
+from sb3_tedqn.prioritized import PRIORITY_ARGUMENTS
 from sb3_tedqn.tedqn import TEDQN, check_n_targets, check_target_decay, check_target_mix
 
 # Keys rl_zoo3 handles itself (exp_manager._preprocess_hyperparams and its helpers)
@@ -24,8 +25,10 @@ ZOO_KEYS = frozenset(
     {"n_timesteps", "n_envs", "policy", "env_kwargs", "monitor_kwargs", "frame_stack", "env_wrapper",
      "vec_env_wrapper", "callback", "normalize", "normalize_kwargs"}
 )  # fmt: skip
-# Keys of this package, turned into zoo / SB3 arguments by ``resolve_entry`` before rl_zoo3 reads the entry
-PACKAGE_KEYS = frozenset({"exploration_steps"})
+# Keys of this package, turned into zoo / SB3 arguments by ``resolve_entry`` before rl_zoo3 reads the entry:
+# ``exploration_steps``; ``per`` (true, or a mapping of PrioritizedReplayBuffer's alpha / beta / final_beta /
+# epsilon) for prioritized replay; ``dueling`` (true) for a dueling head
+PACKAGE_KEYS = frozenset({"exploration_steps", "per", "dueling"})
 # TEDQN arguments a YAML entry must not set (the zoo sets them itself)
 _NOT_FROM_YAML = frozenset({"policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
 
@@ -124,7 +127,45 @@ def resolve_entry(entry: dict[str, Any], n_timesteps: int | None = None) -> dict
     if "exploration_steps" in entry:
         budget = n_timesteps if n_timesteps is not None and n_timesteps > 0 else entry["n_timesteps"]
         entry["exploration_fraction"] = min(1.0, float(entry.pop("exploration_steps")) / float(budget))
+    per = entry.pop("per", False)
+    if per is not False:  # replay_buffer_class is a string that rl_zoo3 evaluates (the name is registered there)
+        entry["replay_buffer_class"] = "PrioritizedReplayBuffer"
+        if isinstance(per, dict) and per:
+            entry["replay_buffer_kwargs"] = _merged(entry.get("replay_buffer_kwargs"), per)
+    if entry.pop("dueling", False):
+        entry["policy_kwargs"] = _merged(entry.get("policy_kwargs"), {"dueling": True})
     return entry
+
+
+def _merged(kwargs: Any, extra: dict[str, Any]) -> Any:
+    """A zoo keyword-argument value (a dict, or a string that rl_zoo3 evaluates, or None) with ``extra`` on top."""
+    if kwargs is None:
+        return dict(extra)
+    if isinstance(kwargs, str):
+        return f"dict({kwargs}, **{extra!r})"
+    return {**kwargs, **extra}
+
+
+def _check_value(key: str, value: Any, entry: dict[str, Any]) -> None:
+    """The checks of TEDQN's own arguments and of this package's keys (a ValueError that says what is wrong)."""
+    if key == "n_targets":
+        check_n_targets(value)
+    elif key == "target_decay":
+        check_target_decay(value)
+    elif key == "target_mix":
+        check_target_mix(value)
+    elif key == "dueling" and not isinstance(value, bool):
+        raise ValueError(f"expected true or false, got {value!r}")
+    elif key == "per":
+        accepted = ", ".join(sorted(PRIORITY_ARGUMENTS))
+        if not isinstance(value, (bool, dict)):
+            raise ValueError(f"expected true, false or a mapping of {accepted}, got {value!r}")
+        unknown = sorted(set(value) - PRIORITY_ARGUMENTS) if isinstance(value, dict) else []
+        if unknown:
+            raise ValueError(f"unknown argument {unknown[0]!r} of PrioritizedReplayBuffer; accepted: {accepted}")
+        other = entry.get("replay_buffer_class")
+        if value is not False and other not in (None, "PrioritizedReplayBuffer"):
+            raise ValueError(f"prioritized replay replaces the replay buffer, but the entry sets replay_buffer_class: {other}")
 
 
 def _is_number(value: Any) -> bool:
@@ -179,12 +220,7 @@ def validate_hyperparams(
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise HyperparameterError(f"{where}: unknown key {key!r} for {algo_class.__name__}{hint}")
         try:
-            if key == "n_targets":
-                check_n_targets(value)
-            elif key == "target_decay":
-                check_target_decay(value)
-            elif key == "target_mix":
-                check_target_mix(value)
+            _check_value(key, value, entry)
         except ValueError as error:
             raise HyperparameterError(f"{where}, key {key!r}: {error}") from error
         default = parameters[key].default if key in parameters else None

@@ -34,6 +34,10 @@ def register() -> None:
 
     register_minatar_envs()
     exp_manager.MinAtarCNN = MinAtarCNN  # type: ignore[attr-defined]
+    # and prioritized replay's, for `replay_buffer_class: PrioritizedReplayBuffer` (what the `per` key sets)
+    from sb3_tedqn.prioritized import PrioritizedReplayBuffer
+
+    exp_manager.PrioritizedReplayBuffer = PrioritizedReplayBuffer  # type: ignore[attr-defined]
     for key in ZOO_ALGOS:
         hyperparams_opt.HYPERPARAMS_SAMPLER[key] = samplers.SAMPLERS[key]
         hyperparams_opt.HYPERPARAMS_CONVERTER[key] = samplers.CONVERTERS[key]
