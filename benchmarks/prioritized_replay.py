@@ -13,6 +13,9 @@ Prioritized replay against SB3's uniform ``ReplayBuffer``, measured in the same 
    (same seed, ``--learn-steps`` env steps, alternated, the best of ``--learn-repeats`` each), and the same with
    a dueling head.
 
+3. The target ensemble's batched call (K = 6, batch 64, [64, 64]) with a dueling head: the hand-batched MLP path
+   against ``torch.func.vmap`` over the members (the path taken when the head is not a plain MLP).
+
 Printed: microseconds (or seconds) and the ratios to uniform replay.
 """
 
@@ -95,6 +98,22 @@ def learning(steps: int, repeats: int) -> None:
         print(f"CartPole-v1 learn({steps:,}), {name}: {seconds:.2f} s (ratio {seconds / reference:.2f})", flush=True)
 
 
+def ensemble_paths(repeats: int, calls: int) -> None:
+    model = TEDQN("MlpPolicy", "CartPole-v1", n_targets=6, buffer_size=100, seed=0,
+                  policy_kwargs=dict(net_arch=[64, 64], dueling=True))  # fmt: skip
+    ensemble, obs = model.policy.target_ensemble, th.randn(64, 4)
+    layers = ensemble._mlp
+    best = {"hand-batched": np.inf, "vmap": np.inf}
+    for _ in range(repeats):
+        for name in best:
+            ensemble._mlp = layers if name == "hand-batched" else None
+            best[name] = min(best[name], per_call(lambda: ensemble(obs), calls))
+    ensemble._mlp = layers
+    hand, vmapped = best["hand-batched"], best["vmap"]
+    print(f"dueling ensemble K = 6, batch 64: hand-batched {hand * 1e6:.1f} us, vmap {vmapped * 1e6:.1f} us "
+          f"(vmap / hand-batched {vmapped / hand:.2f})", flush=True)  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
@@ -107,6 +126,7 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(1)
     sampling(args.buffer_size, args.batch_sizes, args.repeats, args.calls)
+    ensemble_paths(args.repeats, args.calls)
     if not args.skip_learn:
         learning(args.learn_steps, args.learn_repeats)
 

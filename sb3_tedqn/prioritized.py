@@ -1,7 +1,7 @@
 """
 Prioritized experience replay (Schaul et al. 2016, "Prioritized Experience Replay", the proportional variant).
 
-Transition i is sampled with probability P(i) = p_i^α / Σ_k p_k^α, where p_i = |δ_i| + ε is the absolute TD error
+Transition i is sampled with probability P(i) = p_i^α / Σ_k p_k^α, where p_i = ``|δ_i| + ε`` is the absolute TD error
 of its last training step (new transitions get the largest priority seen so far), and its loss is weighted by
 the importance-sampling weight w_i = (N · P(i))^-β / max_j w_j, the maximum taken over the whole buffer, so that
 weights only scale updates down. β rises linearly from ``beta`` to ``final_beta`` over the run.
@@ -137,7 +137,7 @@ class _PrioritizedMixin:
     :param beta: β at the start of the run, the importance-sampling correction (1: full correction)
     :param final_beta: β at the end of the run; β moves linearly from ``beta`` to it with the progress of
         ``learn`` (the algorithm calls ``anneal`` before each round of gradient steps)
-    :param epsilon: ε > 0 added to |δ|, so that no transition's priority falls to zero
+    :param epsilon: ε > 0 added to ``|δ|``, so that no transition's priority falls to zero
     """
 
     buffer_size: int
@@ -193,7 +193,7 @@ class _PrioritizedMixin:
         return fields(*samples, self.to_torch(weights.reshape(-1, 1).astype(np.float32)), leaves)
 
     def update_priorities(self, leaves: np.ndarray, td_errors: np.ndarray | th.Tensor) -> None:
-        """New priorities p = |δ| + ε for the transitions ``leaves`` of the last ``sample``."""
+        """New priorities ``p = |δ| + ε`` for the transitions ``leaves`` of the last ``sample``."""
         if isinstance(td_errors, th.Tensor):
             td_errors = td_errors.detach().cpu().numpy()
         priorities = np.abs(np.asarray(td_errors, dtype=np.float64).reshape(-1)) + self.epsilon
