@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from stable_baselines3.common.logger import configure
@@ -348,3 +349,25 @@ def test_summary_across_grids_is_rendered_from_their_reports(tmp_path):
     assert "| MountainCar-v0 | dqn | 0.09 [0.00, 0.25] | TEDQN worse |" in table
     assert verdict([0.45, 0.9]) == "tie" and verdict([0.51, 0.9]) == "TEDQN better" and verdict([0.1, 0.49]) == "TEDQN worse"
     assert (tmp_path / "summary.png").stat().st_size > 10_000
+
+
+def test_pairs_report_the_probability_of_improvement_of_each_pair(tmp_path):
+    """P(A > B) of the pairs report against the formula written out (the share of (a, b) run pairs with a > b,
+    ties counted half) on a committed grid; an interval wholly above 0.5 reads as a win, one holding 0.5 a tie."""
+    import shutil
+
+    from sb3_tedqn.compare.report import make_pairs
+
+    grid = shutil.copytree(ROOT / "docs" / "results" / "CartPole-v1-select", tmp_path / "grid")
+    result = make_pairs(grid, [("tedqn", "dqn"), ("adqn", "tedqn")], reps=200)
+    finals = json.loads((grid / "report.json").read_text())["table"]
+    for row in result["pairs"]:
+        a, b = finals[row["a"]]["finals"], finals[row["b"]]["finals"]
+        expected = np.mean([(x > y) + 0.5 * (x == y) for x in a for y in b])
+        assert row["point"] == pytest.approx(expected)
+        low, high = row["ci95"]
+        assert low <= row["point"] <= high
+        assert row["reading"] == (f"{row['a']} better" if low > 0.5 else f"{row['b']} better" if high < 0.5 else "tie")
+    assert "| tedqn | dqn |" in (grid / "pairs.md").read_text()
+    with pytest.raises(ValueError, match="no finished run of 'nope'"):
+        make_pairs(grid, [("nope", "dqn")])

@@ -11,6 +11,7 @@
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 from collections.abc import Sequence
 
 import yaml
@@ -79,6 +80,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     report.add_argument("--default", default=None, help="with --sweep: KEY's value for plain labels (the entry's)")
     report.add_argument(
+        "--pair",
+        nargs=2,
+        action="append",
+        default=None,
+        metavar=("A", "B"),
+        help="also P(A > B) with its 95%% interval for these two labels of the grid (pairs.md/.json); repeatable",
+    )
+    report.add_argument(
         "--value-bound",
         type=float,
         default=None,
@@ -87,40 +96,50 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str]) -> None:
-    args = _parser().parse_args(list(argv))
-    if args.command == "report" and args.summary:
+def _fail(message: str) -> NoReturn:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def _report(args: argparse.Namespace) -> None:
+    if args.summary:
         from sb3_tedqn.compare.summary import make_summary
 
         try:
             make_summary(args.summary, args.out)
         except ValueError as error:
-            print(f"error: {error}", file=sys.stderr)
-            sys.exit(2)
+            _fail(str(error))
         return
-    if args.command == "report" and not (Path(args.out) / "grid.json").is_file():
-        message = f"error: report: {args.out} holds no grid (no grid.json); give the --out folder of a compare run"
-        print(message, file=sys.stderr)
-        sys.exit(2)
-    if args.command == "compare" and args.n_timesteps is not None and args.n_timesteps <= 0:
-        print(f"error: -n/--n-timesteps must be a positive number of env steps, got {args.n_timesteps}", file=sys.stderr)
-        sys.exit(2)
-    if args.command == "report":
-        if args.first_seeds is not None:
-            if args.first_seeds < 1:
-                print(f"error: --first-seeds must be >= 1, got {args.first_seeds}", file=sys.stderr)
-                sys.exit(2)
-            make_report(args.out, reps=args.bootstrap_reps, first_seeds=args.first_seeds)
-            return
-        make_report(args.out, reps=args.bootstrap_reps)
-        if args.sweep:
-            from sb3_tedqn.compare.sweep import make_sweep_report
+    if not (Path(args.out) / "grid.json").is_file():
+        _fail(f"report: {args.out} holds no grid (no grid.json); give the --out folder of a compare run")
+    if args.first_seeds is not None:
+        if args.first_seeds < 1:
+            _fail(f"--first-seeds must be >= 1, got {args.first_seeds}")
+        make_report(args.out, reps=args.bootstrap_reps, first_seeds=args.first_seeds)
+        return
+    make_report(args.out, reps=args.bootstrap_reps)
+    if args.pair:
+        from sb3_tedqn.compare.report import make_pairs
 
-            if args.default is None or args.value_bound is None:
-                print("error: --sweep needs --default and --value-bound", file=sys.stderr)
-                sys.exit(2)
-            make_sweep_report(args.out, args.sweep, yaml.safe_load(args.default), args.value_bound, reps=args.bootstrap_reps)
+        try:
+            make_pairs(args.out, [(a, b) for a, b in args.pair], reps=args.bootstrap_reps)
+        except ValueError as error:
+            _fail(str(error))
+    if args.sweep:
+        from sb3_tedqn.compare.sweep import make_sweep_report
+
+        if args.default is None or args.value_bound is None:
+            _fail("--sweep needs --default and --value-bound")
+        make_sweep_report(args.out, args.sweep, yaml.safe_load(args.default), args.value_bound, reps=args.bootstrap_reps)
+
+
+def main(argv: Sequence[str]) -> None:
+    args = _parser().parse_args(list(argv))
+    if args.command == "report":
+        _report(args)
         return
+    if args.n_timesteps is not None and args.n_timesteps <= 0:
+        _fail(f"-n/--n-timesteps must be a positive number of env steps, got {args.n_timesteps}")
     n_timesteps = None if args.full else (QUICK_TIMESTEPS if args.n_timesteps is None else args.n_timesteps)
     if n_timesteps == QUICK_TIMESTEPS and args.n_timesteps is None:
         print(f"Quick budget: {QUICK_TIMESTEPS} steps per run. For the hyperparameter file's full budget add --full.")

@@ -271,3 +271,46 @@ def make_report(out: str | Path, reps: int = 2000, first_seeds: int | None = Non
     print_table(table)
     print(f"\nreport: {out / f'{name}.md'}")
     return report
+
+
+def make_pairs(out: str | Path, pairs: list[tuple[str, str]], reps: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """
+    P(A > B) with its 95% bootstrap interval (rliable's probability of improvement on the final scores) for each
+    pair (A, B) of labels of the grid under ``out``, into ``out/pairs.md`` and ``pairs.json``. An interval above 0.5
+    reads "A better", below 0.5 "B better", otherwise a tie.
+    """
+    from rliable import library as rly
+    from rliable import metrics
+
+    out = Path(out)
+    grid, runs = collect(out)
+    table = summarise(grid["env"], runs)
+    for label in {label for pair in pairs for label in pair}:
+        if label not in table:
+            raise ValueError(f"no finished run of {label!r} under {out}; labels: {', '.join(table)}")
+    np.random.seed(seed)
+    scores = {algo: np.asarray(row["finals"], dtype=float).reshape(-1, 1) for algo, row in table.items()}
+    point, interval = rly.get_interval_estimates(
+        {str(i): (scores[a], scores[b]) for i, (a, b) in enumerate(pairs)}, metrics.probability_of_improvement, reps=reps
+    )
+    rows = []
+    for i, (a, b) in enumerate(pairs):
+        low, high = (float(v) for v in np.ravel(interval[str(i)]))
+        reading = f"{a} better" if low > 0.5 else f"{b} better" if high < 0.5 else "tie"
+        rows.append({"a": a, "b": b, "point": float(point[str(i)]), "ci95": [low, high], "reading": reading,
+                     "final_a": table[a]["final"], "final_b": table[b]["final"]})  # fmt: skip
+    lines = [f"# {grid['env']}: pairwise comparisons", "",
+             f"Seeds {grid['seeds']}; P(A > B): the probability that a run of A ends above a run of B (final scores), "
+             f"with its 95% stratified bootstrap interval ({reps} resamples).", "",
+             "| A | B | P(A > B) [95% CI] | final score A | final score B | reading |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for row in rows:
+        lines.append(
+            f"| {row['a']} | {row['b']} | {row['point']:.2f} [{row['ci95'][0]:.2f}, {row['ci95'][1]:.2f}] | "
+            f"{_fmt(row['final_a'])} | {_fmt(row['final_b'])} | {row['reading']} |"
+        )
+    (out / "pairs.md").write_text("\n".join(lines) + "\n")
+    result = {"env": grid["env"], "seeds": grid["seeds"], "pairs": rows}
+    (out / "pairs.json").write_text(json.dumps(result, indent=2))
+    print(f"pairs: {out / 'pairs.md'}")
+    return result
