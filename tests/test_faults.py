@@ -176,6 +176,7 @@ def zoo_train(folder: Path, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run(command, capture_output=True, text=True, timeout=600, env=dict(os.environ, PYTHONPATH=str(ROOT)))
 
 
+@pytest.mark.slow  # two zoo runs: minutes (the in-process tests above damage checkpoints the same ways, in CI)
 def test_zoo_resume_skips_a_damaged_checkpoint_and_stops_cleanly_when_none_is_valid(tmp_path):
     done = zoo_train(tmp_path, "-n", "3000", "--checkpoint-freq", "1000", "-params", "learning_starts:500")
     assert done.returncode == 0, done.stderr[-2000:]
