@@ -121,11 +121,11 @@ class PrioritizedDictReplayBufferSamples(NamedTuple):
     leaves: np.ndarray
 
 
-def _check_exponent(name: str, value: Any, low_open: bool = False) -> float:
+def _check_exponent(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"`replay_buffer_kwargs['{name}']` must be a number in [0, 1], got {value!r}")
-    if not (0.0 < value <= 1.0 if low_open else 0.0 <= value <= 1.0):
-        raise ValueError(f"`replay_buffer_kwargs['{name}']` must lie in {'(0, 1]' if low_open else '[0, 1]'}, got {value!r}")
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"`replay_buffer_kwargs['{name}']` must lie in [0, 1], got {value!r}")
     return float(value)
 
 
