@@ -1,6 +1,6 @@
 """Train a TEDQN agent on CartPole-v1, save it, load it back and evaluate it.
 
-python examples/quickstart.py                 # 40k steps, about 30 s on one CPU core
+python examples/quickstart.py                 # 40k steps, about 1.5 min on one core of the 2-core VM
 python examples/quickstart.py --steps 2000    # a smoke run
 """
 

@@ -1,5 +1,6 @@
 """The examples run (on tiny budgets)."""
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -21,3 +22,19 @@ def test_compare_example(tmp_path):
     )  # fmt: skip
     assert "4 of 4 runs finished" in out.stdout
     assert (tmp_path / "grid" / "report.md").exists()
+
+
+def test_check_divergence_example():
+    # a bound below any value the run can reach (r_max -10: -1000) must read as overestimation
+    out = subprocess.run(
+        [sys.executable, "examples/check_divergence.py", "--steps", "2000", "--r-max", "-10"],
+        check=True, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=os.getcwd()),
+    )  # fmt: skip
+    lines = out.stdout.strip().splitlines()
+    assert lines[-1].startswith("held-out max Q") and "> bound -1000.0" in lines[-1]
+    assert sum(line.startswith("step ") for line in lines) == 10
+    spec = importlib.util.spec_from_file_location("check_divergence", "examples/check_divergence.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert "keep DQN" in module.verdict(99.9, 100.0) and "keep DQN" in module.verdict(100.0, 100.0)
+    assert "TEDQN" in module.verdict(100.1, 100.0) and "keep DQN" not in module.verdict(100.1, 100.0)
