@@ -91,4 +91,4 @@ def test_every_quoted_figure_comes_from_a_committed_report(known):
 
 def test_a_changed_figure_is_caught(known):
     """Control: a figure one digit off the committed one is not accepted."""
-    assert "0.85 [0.72, 0.96]" in known and "0.86 [0.72, 0.96]" not in known
+    assert "0.09 [0.00, 0.25]" in known and "0.10 [0.00, 0.25]" not in known
