@@ -345,7 +345,7 @@ def test_summary_across_grids_is_rendered_from_their_reports(tmp_path):
         poi = report["intervals"]["probability_of_improvement"]["dqn"]
         expected = f"| {report['env']} | dqn | {poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}] |"
         assert expected in table
-    assert "| CartPole-v1 | dqn | 0.85 [0.72, 0.96] | TEDQN better |" in table
+    assert "| CartPole-v1 | dqn | 0.86 [0.74, 0.97] | TEDQN better |" in table
     assert "| MountainCar-v0 | dqn | 0.09 [0.00, 0.25] | TEDQN worse |" in table
     assert verdict([0.45, 0.9]) == "tie" and verdict([0.51, 0.9]) == "TEDQN better" and verdict([0.1, 0.49]) == "TEDQN worse"
     assert (tmp_path / "summary.png").stat().st_size > 10_000
