@@ -53,7 +53,7 @@ def test_report_names_the_code_of_its_runs(grid):
 
 
 def test_control_stale_report_fails():
-    """A report whose Code line misses runs, or that has none, does not match the runs' files."""
+    """A Code line whose counts differ from the runs' files, or a report without one, fails."""
     grid = next(g for g in GRIDS if len(run_codes(g)) >= 2)
     report = (grid / "report.md").read_text()
     assert code_line_counts(report) == run_codes(grid)
