@@ -47,6 +47,7 @@ import cloudpickle
 import gymnasium as gym
 import numpy as np
 import torch as th
+from gymnasium.utils import EzPickle
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.common.logger import KVWriter, Logger, TensorBoardOutputFormat, make_output_format
@@ -179,6 +180,11 @@ def _sub_env_state(env: gym.Env) -> dict[str, Any]:
         writer.file_handler.flush()
         with open(writer.file_handler.name) as file:
             files.append(file.read())
+    # an emulator pickles as a new one (ale_py's AtariEnv): its own state, RNG included, goes beside it
+    clone = getattr(env.unwrapped, "clone_state", None)
+    if isinstance(env.unwrapped, EzPickle) and not callable(clone):
+        # EzPickle pickles the constructor's arguments only (Box2D, MuJoCo): the copy would be a new env, never reset
+        raise TypeError(f"{type(env.unwrapped).__name__} pickles as a new env (EzPickle), without its state")
     try:
         for monitor in monitors:
             monitor.results_writer = None
@@ -186,8 +192,6 @@ def _sub_env_state(env: gym.Env) -> dict[str, Any]:
     finally:
         for monitor, writer in zip(monitors, writers, strict=True):
             monitor.results_writer = writer
-    # an emulator pickles as a new one (ale_py's AtariEnv): its own state, RNG included, goes beside it
-    clone = getattr(env.unwrapped, "clone_state", None)
     emulator = cloudpickle.dumps(clone(include_rng=True)) if callable(clone) else None
     return {"env": pickled, "monitor_files": files, "emulator": emulator}
 

@@ -461,3 +461,27 @@ def test_a_checkpoint_before_any_learn_loads(tmp_path):
     assert loaded.num_timesteps == 0 and loaded.resume() is loaded  # nothing left of a budget of 0
     with pytest.raises(FileNotFoundError, match="No checkpoint"):
         TEDQN.load_checkpoint(str(tmp_path / "none"))
+
+
+def test_an_ezpickle_env_is_reset_on_resume_with_a_warning(tmp_path):
+    """Box2D envs pickle as new envs that were never reset (EzPickle keeps the constructor's arguments only):
+    their state cannot be checkpointed, so a resumed run starts new episodes with a warning instead of stepping
+    an env without a lander. Control: the pickled copy itself is such an env, and stepping it fails."""
+    import cloudpickle
+    import gymnasium as gym
+
+    from sb3_tedqn import TEDQN
+
+    env = gym.make("LunarLander-v3")
+    env.reset(seed=0)
+    with pytest.raises(AssertionError):
+        cloudpickle.loads(cloudpickle.dumps(env)).step(0)  # the control: what a restore would have stepped
+
+    model = TEDQN("MlpPolicy", "LunarLander-v3", learning_starts=50, buffer_size=1_000, seed=0)
+    model.learn(120)  # mid-episode (LunarLander's episodes are longer than 120 steps at the start)
+    with pytest.warns(UserWarning, match="EzPickle"):
+        model.save_checkpoint(str(tmp_path / "checkpoint_120_steps"))
+    with pytest.warns(UserWarning, match="not restored"):
+        loaded = TEDQN.load_checkpoint(str(tmp_path), env=gym.make("LunarLander-v3"))
+    loaded.learn(100, reset_num_timesteps=False)  # stepped a never-reset env before
+    assert loaded.num_timesteps == 220
