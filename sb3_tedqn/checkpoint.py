@@ -27,9 +27,16 @@ continues from there to the original budget, so every schedule (ε, learning rat
 
 Restoring the env needs a ``DummyVecEnv`` or a ``SubprocVecEnv`` whose sub-envs can be pickled (a
 ``SubprocVecEnv``'s are pickled in their worker processes, through SB3's ``set_attr`` / ``env_method``); an env
-holding C handles is reset instead, with a warning: the run continues, but not bit for bit.
+holding C handles is reset instead, with a warning: the run continues, but not bit for bit. An env that pickles
+as a new one through gymnasium's ``EzPickle`` (Box2D, MuJoCo: the constructor's arguments only) is restored by
+replaying its episode: from the first checkpoint on, its resets (the RNG state before each, their arguments) and
+the actions since are recorded, and a restore resets a new env the same way and steps it through them. Each
+write checks that the replay ends where the live env is (its RNG state and last observation); where it does not,
+or where the episode began before the recording (the first checkpoint of a run), the env is reset on resume
+with a warning.
 """
 
+import copy
 import glob
 import hashlib
 import json
@@ -182,9 +189,8 @@ def _sub_env_state(env: gym.Env) -> dict[str, Any]:
             files.append(file.read())
     # an emulator pickles as a new one (ale_py's AtariEnv): its own state, RNG included, goes beside it
     clone = getattr(env.unwrapped, "clone_state", None)
-    if isinstance(env.unwrapped, EzPickle) and not callable(clone):
-        # EzPickle pickles the constructor's arguments only (Box2D, MuJoCo): the copy would be a new env, never reset
-        raise TypeError(f"{type(env.unwrapped).__name__} pickles as a new env (EzPickle), without its state")
+    # EzPickle pickles the constructor's arguments only (Box2D, MuJoCo): the copy is a new env, replayed to the live one
+    episode = _episode_since_reset(env.unwrapped) if isinstance(env.unwrapped, EzPickle) and not callable(clone) else None
     try:
         for monitor in monitors:
             monitor.results_writer = None
@@ -192,14 +198,91 @@ def _sub_env_state(env: gym.Env) -> dict[str, Any]:
     finally:
         for monitor, writer in zip(monitors, writers, strict=True):
             monitor.results_writer = writer
+    if episode is not None and not _replays(cloudpickle.loads(pickled).unwrapped, episode):
+        raise TypeError(f"{type(env.unwrapped).__name__}'s episode does not replay to its state (not deterministic?)")
     emulator = cloudpickle.dumps(clone(include_rng=True)) if callable(clone) else None
-    return {"env": pickled, "monitor_files": files, "emulator": emulator}
+    return {"env": pickled, "monitor_files": files, "emulator": emulator, "episode": episode}
+
+
+def _sub_env_state_or_error(env: gym.Env) -> dict[str, Any] | Exception:
+    """Every sub-env is tried, so that each starts recording its episodes at the same checkpoint."""
+    try:
+        return _sub_env_state(env)
+    except Exception as error:
+        return error
+
+
+_RECORDER = "_sb3_tedqn_episode_recorder"
+
+
+class _EpisodeRecorder:
+    """
+    Set on an env whose pickled copy is a new env: records the RNG state before each reset, the reset's arguments
+    and the actions since, so that a new env reset and stepped the same way ends where this one is.
+    """
+
+    def __init__(self, env: gym.Env, episode: dict[str, Any] | None = None) -> None:
+        self.episode = episode  # None until the first reset seen
+        self._reset, self._step = env.reset, env.step
+        self._env = env
+        env.reset, env.step = self.reset, self.step  # type: ignore[method-assign]
+        setattr(env, _RECORDER, self)
+
+    def reset(self, *args: Any, **kwargs: Any) -> Any:
+        before = copy.deepcopy(getattr(self._env, "_np_random", None))
+        # an unseeded reset of a never-seeded env draws its seed from the OS: that episode cannot be replayed
+        replayable = not args and (kwargs.get("seed") is not None or before is not None)
+        result = self._reset(*args, **kwargs)
+        self.episode = {"rng": before, "kwargs": dict(kwargs), "actions": [], "replayable": replayable,
+                        "observation": copy.deepcopy(result[0])}  # fmt: skip
+        return result
+
+    def step(self, action: Any) -> Any:
+        recorded = copy.deepcopy(action)  # as it was given
+        result = self._step(action)
+        if self.episode is not None:
+            self.episode["actions"].append(recorded)
+            self.episode["observation"] = copy.deepcopy(result[0])
+        return result
+
+
+def _episode_since_reset(env: gym.Env) -> dict[str, Any]:
+    """The current episode's record (its start, the actions since, the RNG state now), recording from now on if
+    it was not; TypeError where the episode cannot be replayed (it began before the recording)."""
+    recorder = vars(env).get(_RECORDER)
+    if recorder is None:
+        _EpisodeRecorder(env)
+        raise TypeError(f"{type(env).__name__} pickles as a new env (EzPickle); its episodes are recorded from now on")
+    if recorder.episode is None or not recorder.episode["replayable"]:
+        raise TypeError(f"{type(env).__name__} pickles as a new env (EzPickle); its episode began unrecorded")
+    return {**copy.deepcopy(recorder.episode), "rng_now": copy.deepcopy(getattr(env, "_np_random", None))}
+
+
+def _replay(env: gym.Env, episode: dict[str, Any]) -> Any:
+    """Reset a new env as the recorded episode began and step it through its actions; the last observation."""
+    if episode["rng"] is not None:
+        env._np_random = copy.deepcopy(episode["rng"])  # type: ignore[attr-defined]
+    observation, _ = env.reset(**episode["kwargs"])
+    for action in episode["actions"]:
+        observation = env.step(action)[0]
+    return observation
+
+
+def _replays(env: gym.Env, episode: dict[str, Any]) -> bool:
+    observation = _replay(env, episode)
+    rng, expected = getattr(env, "_np_random", None), episode["rng_now"]
+    same_rng = (rng is None) == (expected is None) and (rng is None or rng.bit_generator.state == expected.bit_generator.state)
+    return same_rng and pickle.dumps(observation) == pickle.dumps(episode["observation"])  # arrays, dicts of arrays
 
 
 def _restore_sub_env(old: gym.Env, state: dict[str, Any]) -> gym.Env:
     new = cloudpickle.loads(state["env"])
     if state.get("emulator") is not None:
         new.unwrapped.restore_state(cloudpickle.loads(state["emulator"]))
+    if state.get("episode") is not None:
+        _replay(new.unwrapped, state["episode"])
+        episode = {key: value for key, value in state["episode"].items() if key != "rng_now"}
+        _EpisodeRecorder(new.unwrapped, copy.deepcopy(episode))  # the next checkpoint replays the same episode on
     for old_monitor, new_monitor, text in zip(_monitors(old), _monitors(new), state["monitor_files"], strict=True):
         writer, old_monitor.results_writer = old_monitor.results_writer, None
         new_monitor.results_writer = writer
@@ -232,7 +315,7 @@ class _InWorker:
         env = self._owner()
         delattr(env, _WORKER_HOOK)  # not part of the env's state
         if op == "save":
-            return _sub_env_state(env)
+            return _sub_env_state_or_error(env)  # an error is raised in the main process (here it ends the worker)
         assert state is not None
         new = _restore_sub_env(env, state)  # the monitor files pass to the new env, the old one is closed
         if type(new) is not type(env):
@@ -277,7 +360,13 @@ def vec_env_state(venv: VecEnv) -> dict[str, Any] | None:
         return None
     try:
         # a SubprocVecEnv's sub-envs are pickled in their worker processes and sent back
-        sub_envs = [_sub_env_state(env) for env in base.envs] if isinstance(base, DummyVecEnv) else _in_workers(base, "save")
+        saved = (
+            [_sub_env_state_or_error(env) for env in base.envs] if isinstance(base, DummyVecEnv) else _in_workers(base, "save")
+        )
+        for sub_env in saved:
+            if isinstance(sub_env, Exception):
+                raise sub_env
+        sub_envs = saved
     except Exception as error:  # an env with C handles (some simulators): resumed runs start new episodes
         warnings.warn(f"The env could not be pickled ({error!r}); a resumed run resets it.", stacklevel=3)
         return None

@@ -8,6 +8,7 @@ import glob
 import os
 import pickle
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -463,25 +464,70 @@ def test_a_checkpoint_before_any_learn_loads(tmp_path):
         TEDQN.load_checkpoint(str(tmp_path / "none"))
 
 
-def test_an_ezpickle_env_is_reset_on_resume_with_a_warning(tmp_path):
-    """Box2D envs pickle as new envs that were never reset (EzPickle keeps the constructor's arguments only):
-    their state cannot be checkpointed, so a resumed run starts new episodes with a warning instead of stepping
-    an env without a lander. Control: the pickled copy itself is such an env, and stepping it fails."""
+def test_an_ezpickle_env_resumes_by_replaying_its_episode(tmp_path):
+    """Box2D envs pickle as new envs that were never reset (EzPickle keeps the constructor's arguments only): the
+    checkpoint records each episode's start and actions, and a restore replays them, so a LunarLander-v3 run with
+    its eval env resumed from a checkpoint ends as the uninterrupted run without checkpoints. The first checkpoint comes before any
+    recorded episode: it says so, and a run resumed from it starts new episodes. Controls: the pickled copy
+    itself has no lander (stepping it fails), and a checkpoint whose episodes are removed resumes differently."""
     import cloudpickle
     import gymnasium as gym
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
 
-    from sb3_tedqn import TEDQN
+    from sb3_tedqn import TEDQN, ResumableCheckpointCallback
 
+    th.set_num_threads(1)
     env = gym.make("LunarLander-v3")
     env.reset(seed=0)
     with pytest.raises(AssertionError):
-        cloudpickle.loads(cloudpickle.dumps(env)).step(0)  # the control: what a restore would have stepped
+        cloudpickle.loads(cloudpickle.dumps(env)).step(0)  # the control: what a plain restore would step
 
-    model = TEDQN("MlpPolicy", "LunarLander-v3", learning_starts=50, buffer_size=1_000, seed=0)
-    model.learn(120)  # mid-episode (LunarLander's episodes are longer than 120 steps at the start)
-    with pytest.warns(UserWarning, match="EzPickle"):
-        model.save_checkpoint(str(tmp_path / "checkpoint_120_steps"))
+    def make_env(seed: int = 0):
+        return make_vec_env("LunarLander-v3", n_envs=2, seed=seed, env_kwargs=dict(max_episode_steps=150))
+
+    def callbacks(folder: Path, checkpoints: bool = True):
+        evaluation = EvalCallback(make_env(1), n_eval_episodes=2, eval_freq=150, log_path=str(folder), verbose=0)
+        return [evaluation, *([ResumableCheckpointCallback(200, str(folder), keep=5)] if checkpoints else [])]
+
+    kwargs: dict = dict(learning_starts=100, buffer_size=2_000, batch_size=32, target_update_interval=50,
+                        policy_kwargs=dict(net_arch=[16]), seed=0)  # fmt: skip
+    full = TEDQN("MlpPolicy", make_env(), **kwargs)
+    full.learn(1_000, callback=callbacks(tmp_path / "full", checkpoints=False))  # nothing recorded: the same run
+    run = TEDQN("MlpPolicy", make_env(), **kwargs)
+    with pytest.warns(UserWarning, match="recorded from now on"):  # the first checkpoint (200 steps)
+        run.learn(1_000, callback=callbacks(tmp_path / "run"))
+
+    def resumed_from(steps: int, folder: Path, edit=None) -> TEDQN:
+        for checkpoint in (tmp_path / "run").glob("checkpoint_*_steps"):
+            if int(checkpoint.name.split("_")[1]) <= steps:
+                shutil.copytree(checkpoint, folder / checkpoint.name)
+        if edit is not None:
+            _edit_state(folder / f"checkpoint_{steps}_steps" / "state.pkl", edit)
+        model = TEDQN.load_checkpoint(str(folder), env=make_env())
+        assert model.num_timesteps == steps
+        model.resume(callback=callbacks(folder))
+        return model
+
+    EVALUATIONS = "evaluations.npz"
+
+    def same(model: TEDQN, folder: Path) -> bool:  # the weights and every evaluation
+        weights = zip(full.policy.state_dict().values(), model.policy.state_dict().values(), strict=True)
+        return all(th.equal(a, b) for a, b in weights) and _same_evaluations(
+            tmp_path / "full" / EVALUATIONS, folder / EVALUATIONS
+        )
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing is reset
+        exact = resumed_from(800, tmp_path / "exact")
+    assert same(exact, tmp_path / "exact")
+
+    def without_episodes(state):
+        for sub_env in state["env"]["sub_envs"]:
+            sub_env["episode"] = None
+
+    with pytest.raises(AssertionError):  # the control: a new env stepped without its episode has no lander
+        resumed_from(800, tmp_path / "control", without_episodes)
     with pytest.warns(UserWarning, match="not restored"):
-        loaded = TEDQN.load_checkpoint(str(tmp_path), env=gym.make("LunarLander-v3"))
-    loaded.learn(100, reset_num_timesteps=False)  # stepped a never-reset env before
-    assert loaded.num_timesteps == 220
+        first = resumed_from(200, tmp_path / "first")
+    assert first.num_timesteps == 1_000 and not same(first, tmp_path / "first")
