@@ -349,6 +349,13 @@ def test_summary_across_grids_is_rendered_from_their_reports(tmp_path):
     assert "| MountainCar-v0 | dqn | 0.09 [0.00, 0.25] | TEDQN worse |" in table
     assert verdict([0.45, 0.9]) == "tie" and verdict([0.51, 0.9]) == "TEDQN better" and verdict([0.1, 0.49]) == "TEDQN worse"
     assert (tmp_path / "summary.png").stat().st_size > 10_000
+    # a task in two grids (its confirmation on fresh seeds): each row is named after its grid
+    confirm = ROOT / "docs" / "results" / "CartPole-v1-confirm"
+    make_summary([grids[0], confirm], tmp_path / "two")
+    table = (tmp_path / "two" / "summary.md").read_text()
+    poi = json.loads((confirm / "report.json").read_text())["intervals"]["probability_of_improvement"]["dqn"]
+    assert f"| CartPole-v1 (confirm) | dqn | {poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}] |" in table
+    assert "| CartPole-v1 | dqn | 0.86 [0.74, 0.97] | TEDQN better |" in table
 
 
 def test_pairs_report_the_probability_of_improvement_of_each_pair(tmp_path):

@@ -467,9 +467,10 @@ def test_a_checkpoint_before_any_learn_loads(tmp_path):
 def test_an_ezpickle_env_resumes_by_replaying_its_episode(tmp_path):
     """Box2D envs pickle as new envs that were never reset (EzPickle keeps the constructor's arguments only): the
     checkpoint records each episode's start and actions, and a restore replays them, so a LunarLander-v3 run with
-    its eval env resumed from a checkpoint ends as the uninterrupted run without checkpoints. The first checkpoint comes before any
-    recorded episode: it says so, and a run resumed from it starts new episodes. Controls: the pickled copy
-    itself has no lander (stepping it fails), and a checkpoint whose episodes are removed resumes differently."""
+    its eval env resumed from a checkpoint ends as the uninterrupted run without checkpoints. The first
+    checkpoint comes before any recorded episode: it says so, and a run resumed from it starts new episodes.
+    Controls: the pickled copy itself has no lander (stepping it fails), and a checkpoint whose episodes are
+    removed fails to step."""
     import cloudpickle
     import gymnasium as gym
     from stable_baselines3.common.callbacks import EvalCallback

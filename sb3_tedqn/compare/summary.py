@@ -25,6 +25,11 @@ def collect_summary(grids: list[Path]) -> dict[str, Any]:
             "poi": {b: poi[b] for b in BASELINES if b in poi},
             "iqm": {label: intervals["iqm"][label] for label in ("tedqn", *BASELINES) if label in intervals["iqm"]},
         })  # fmt: skip
+    envs = [task["env"] for task in tasks]
+    for task in tasks:  # a task run in two grids (a confirmation on fresh seeds) is told apart by the grid's name
+        suffix = task["grid"].removeprefix(task["env"]).strip("-_ ") or task["grid"]
+        alone = envs.count(task["env"]) == 1 or task["grid"] == task["env"]
+        task["label"] = task["env"] if alone else f"{task['env']} ({suffix})"
     return {"tasks": tasks}
 
 
@@ -41,7 +46,7 @@ def render_summary(summary: dict[str, Any]) -> str:
         for baseline, poi in task["poi"].items():
             ours, theirs = iqm["tedqn"], iqm[baseline]
             lines.append(
-                f"| {task['env']} | {baseline} | {poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}] | "
+                f"| {task['label']} | {baseline} | {poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}] | "
                 f"{verdict(poi['ci95'])} | {ours['point']:.1f} [{ours['ci95'][0]:.1f}, {ours['ci95'][1]:.1f}] | "
                 f"{theirs['point']:.1f} [{theirs['ci95'][0]:.1f}, {theirs['ci95'][1]:.1f}] | "
                 f"{task['seeds']['tedqn']}, {task['seeds'][baseline]} |"
@@ -65,7 +70,7 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
             low, high = poi["ci95"]
             axes[0].plot([low, high], [y, y], color=colors[baseline], linewidth=6, alpha=0.6, solid_capstyle="butt")
             axes[0].plot([poi["point"]], [y], "k|", markersize=14)
-            labels.append(f"{task['env']} vs {baseline} ({task['seeds']['tedqn']}/{task['seeds'][baseline]} seeds)")
+            labels.append(f"{task['label']} vs {baseline} ({task['seeds']['tedqn']}/{task['seeds'][baseline]} seeds)")
             y += 1
     axes[0].axvline(0.5, color="grey", linestyle="--")
     axes[0].set(xlim=(0, 1), yticks=range(len(labels)), yticklabels=labels, xlabel="P(TEDQN > baseline), 95% CI")
@@ -81,8 +86,8 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
             color = "black" if name == "tedqn" else colors.get(name, "grey")
             axes[1].plot([(a - low) / span, (b - low) / span], [yy, yy], color=color, linewidth=4, alpha=0.6)
             axes[1].plot([(points[offset] - low) / span], [yy], "|", color=color, markersize=10)
-    axes[1].set(yticks=range(len(tasks)), yticklabels=[t["env"] for t in tasks],
-                xlabel="IQM final score, 95% CI (scaled per task)")  # fmt: skip
+    axes[1].set(yticks=range(len(tasks)), yticklabels=[t["label"] for t in tasks],
+                xlabel="IQM final score, 95% CI\n(scaled per task)")  # fmt: skip
     axes[1].invert_yaxis()
     handles = [plt.Line2D([], [], color="black", linewidth=4, label="tedqn")]
     handles += [plt.Line2D([], [], color=c, linewidth=4, label=n) for n, c in colors.items()]
