@@ -317,6 +317,12 @@ class _InWorker:
         if op == "save":
             return _sub_env_state_or_error(env)  # an error is raised in the main process (here it ends the worker)
         assert state is not None
+        if env.unwrapped is env and state.get("episode") is not None:
+            # a bare EzPickle env is replayed in place: its physics holds references to it (Box2D's contact listener)
+            if _RECORDER not in vars(env):
+                _EpisodeRecorder(env)
+            _replay(env, state["episode"])  # recorded again as it is replayed
+            return True
         new = _restore_sub_env(env, state)  # the monitor files pass to the new env, the old one is closed
         if type(new) is not type(env):
             raise ValueError(f"The env differs from the checkpoint's: {type(env).__name__} != {type(new).__name__}")

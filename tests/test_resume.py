@@ -453,6 +453,56 @@ def test_an_atari_env_is_restored_mid_episode():
     assert not all(np.array_equal(a, b) for a, b in zip(expected, frames(control), strict=True))
 
 
+def _bare_lunar_lander():
+    from gymnasium.envs.box2d.lunar_lander import LunarLander
+
+    return LunarLander()
+
+
+@pytest.mark.parametrize(("vec_env", "wrapped"), [("dummy", True), ("dummy", False), ("subproc", False)])
+def test_an_ezpickle_vec_env_is_restored_mid_episode(vec_env, wrapped):
+    """A LunarLander-v3 VecEnv (through make_vec_env's Monitor and gymnasium's wrappers, or bare), saved mid-episode
+    after a recorded reset, steps on after its restore exactly as the original; a SubprocVecEnv's bare env is
+    replayed in place in its worker (a copy put in its place would leave Box2D's contact listener updating the
+    copy). A wrapped SubprocVecEnv goes the way of the other subproc tests. Control: without the recorded
+    episodes the restored env has no lander."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from sb3_tedqn.checkpoint import restore_vec_env_state, vec_env_state
+
+    cls = SubprocVecEnv if vec_env == "subproc" else DummyVecEnv
+
+    def make():
+        env = make_vec_env("LunarLander-v3", n_envs=2, seed=0, vec_env_cls=cls) if wrapped else cls([_bare_lunar_lander] * 2)
+        env.seed(0)
+        env.reset()
+        return env
+
+    rng = np.random.default_rng(0)
+    env = make()
+    with pytest.warns(UserWarning, match="recorded from now on"):
+        assert vec_env_state(env) is None  # the episodes under way began unrecorded
+    for _ in range(400):  # random actions end LunarLander's episodes within about 100 steps
+        env.step(rng.integers(0, 4, 2))
+    state = vec_env_state(env)
+    assert state is not None
+    actions = rng.integers(0, 4, (300, 2))
+    expected = [env.step(action)[0].copy() for action in actions]
+    restored = make()
+    assert restore_vec_env_state(restored, state)
+    assert all(np.array_equal(a, restored.step(action)[0]) for a, action in zip(expected, actions, strict=True))
+    env.close()
+    restored.close()
+    if vec_env == "dummy":
+        for sub_env in state["sub_envs"]:
+            sub_env["episode"] = None
+        control = make()
+        assert restore_vec_env_state(control, state)
+        with pytest.raises(AssertionError):
+            control.step(actions[0])
+
+
 def test_a_checkpoint_before_any_learn_loads(tmp_path):
     from sb3_tedqn import TEDQN
 
