@@ -29,11 +29,12 @@ Restoring the env needs a ``DummyVecEnv`` or a ``SubprocVecEnv`` whose sub-envs 
 ``SubprocVecEnv``'s are pickled in their worker processes, through SB3's ``set_attr`` / ``env_method``); an env
 holding C handles is reset instead, with a warning: the run continues, but not bit for bit. An env that pickles
 as a new one through gymnasium's ``EzPickle`` (Box2D, MuJoCo: the constructor's arguments only) is restored by
-replaying its episode: from the first checkpoint on, its resets (the RNG state before each, their arguments) and
-the actions since are recorded, and a restore resets a new env the same way and steps it through them. Each
-write checks that the replay ends where the live env is (its RNG state and last observation); where it does not,
-or where the episode began before the recording (the first checkpoint of a run), the env is reset on resume
-with a warning.
+replaying its episode: its resets (the RNG state before each, their arguments) and the actions since are
+recorded, and a restore resets a new env the same way and steps it through them. :class:`ResumableCheckpointCallback`
+starts the recording when training starts (the episodes that ``learn()``'s seeded reset began included; an eval
+env's from its first reset); a checkpoint written without it starts it. Each write checks that the replay ends
+where the live env is (its RNG state and last observation); where it does not, or where the episode began
+before the recording, the env is reset on resume with a warning.
 """
 
 import copy
@@ -275,6 +276,44 @@ def _replays(env: gym.Env, episode: dict[str, Any]) -> bool:
     return same_rng and pickle.dumps(observation) == pickle.dumps(episode["observation"])  # arrays, dicts of arrays
 
 
+def _start_recording(env: gym.Env, seed: int | None) -> bool:
+    """
+    Record an EzPickle sub-env's episodes from now on. ``seed``: the seed its first reset is thought to have had
+    (the VecEnv's, ``model.seed + index``), for the episode under way; it is taken only where a new env reset with
+    it has this env's RNG state, and then that episode can be replayed too. True where the env is recorded.
+    """
+    base = env.unwrapped
+    if not isinstance(base, EzPickle) or callable(getattr(base, "clone_state", None)) or _RECORDER in vars(base):
+        return False
+    recorder = _EpisodeRecorder(base)
+    live = getattr(base, "_np_random", None)
+    if seed is not None and live is not None:
+        new = cloudpickle.loads(cloudpickle.dumps(base))
+        observation, _ = new.reset(seed=seed)
+        if new._np_random.bit_generator.state == live.bit_generator.state:
+            recorder.episode = {"rng": None, "kwargs": {"seed": seed}, "actions": [], "replayable": True,
+                                "observation": observation}  # fmt: skip
+        new.close()
+    return True
+
+
+def start_recording(venv: VecEnv, seed: int | None = None) -> None:
+    """
+    Record the episodes of ``venv``'s sub-envs that pickle as new envs (EzPickle), so that every checkpoint can
+    replay them. With ``seed``, just after the VecEnv's first reset (seeded ``seed + index``), the episodes under
+    way are recorded too; otherwise recording starts with each sub-env's next reset.
+    """
+    base: VecEnv = venv
+    while isinstance(base, VecEnvWrapper):
+        base = base.venv
+    seeds = [None if seed is None else seed + index for index in range(base.num_envs)]
+    if isinstance(base, DummyVecEnv):
+        for env, env_seed in zip(base.envs, seeds, strict=True):
+            _start_recording(env, env_seed)
+    elif isinstance(base, SubprocVecEnv):
+        _in_workers(base, "record", [{"seed": env_seed} for env_seed in seeds])
+
+
 def _restore_sub_env(old: gym.Env, state: dict[str, Any]) -> gym.Env:
     new = cloudpickle.loads(state["env"])
     if state.get("emulator") is not None:
@@ -317,6 +356,8 @@ class _InWorker:
         if op == "save":
             return _sub_env_state_or_error(env)  # an error is raised in the main process (here it ends the worker)
         assert state is not None
+        if op == "record":
+            return _start_recording(env, state["seed"])
         if env.unwrapped is env and state.get("episode") is not None:
             # a bare EzPickle env is replayed in place: its physics holds references to it (Box2D's contact listener)
             if _RECORDER not in vars(env):
@@ -686,6 +727,13 @@ class ResumableCheckpointCallback(BaseCallback):
     def _on_training_start(self) -> None:
         if self.last_checkpoint_step is None:
             self.last_checkpoint_step = self.model.num_timesteps
+        # envs that pickle as new ones are replayed on restore: their episodes are recorded from the start
+        fresh = self.model.num_timesteps == 0  # just reset by learn(), seeded with the model's seed
+        start_recording(self.training_env, self.model.seed if fresh else None)
+        for callback in flatten_callbacks(self.locals.get("callback", self)):
+            for value in vars(callback).values():
+                if isinstance(value, VecEnv) and value is not self.training_env:
+                    start_recording(value)  # an eval env: from its next reset
 
     def _on_rollout_start(self) -> None:
         assert self.last_checkpoint_step is not None

@@ -514,11 +514,13 @@ def test_a_checkpoint_before_any_learn_loads(tmp_path):
         TEDQN.load_checkpoint(str(tmp_path / "none"))
 
 
-def test_an_ezpickle_env_resumes_by_replaying_its_episode(tmp_path):
+@pytest.mark.parametrize("reset_before_learn", [False, True])
+def test_an_ezpickle_env_resumes_by_replaying_its_episode(tmp_path, reset_before_learn):
     """Box2D envs pickle as new envs that were never reset (EzPickle keeps the constructor's arguments only): the
-    checkpoint records each episode's start and actions, and a restore replays them, so a LunarLander-v3 run with
-    its eval env resumed from a checkpoint ends as the uninterrupted run without checkpoints. The first
-    checkpoint comes before any recorded episode: it says so, and a run resumed from it starts new episodes.
+    checkpoint records each episode's start and actions from the start of learn(), and a restore replays them,
+    so a LunarLander-v3 run with its eval env resumed from any checkpoint ends as the run without checkpoints.
+    Where learn()'s first reset is not the seeded one (the env was reset before), the episodes under way cannot
+    be replayed: the first checkpoint says so, a run resumed from it differs, and the next checkpoint is exact.
     Controls: the pickled copy itself has no lander (stepping it fails), and a checkpoint whose episodes are
     removed fails to step."""
     import cloudpickle
@@ -538,16 +540,27 @@ def test_an_ezpickle_env_resumes_by_replaying_its_episode(tmp_path):
         return make_vec_env("LunarLander-v3", n_envs=2, seed=seed, env_kwargs=dict(max_episode_steps=150))
 
     def callbacks(folder: Path, checkpoints: bool = True):
-        evaluation = EvalCallback(make_env(1), n_eval_episodes=2, eval_freq=150, log_path=str(folder), verbose=0)
+        evaluation = EvalCallback(make_env(1), n_eval_episodes=2, eval_freq=50, log_path=str(folder), verbose=0)
         return [evaluation, *([ResumableCheckpointCallback(200, str(folder), keep=5)] if checkpoints else [])]
 
     kwargs: dict = dict(learning_starts=100, buffer_size=2_000, batch_size=32, target_update_interval=50,
                         policy_kwargs=dict(net_arch=[16]), seed=0)  # fmt: skip
-    full = TEDQN("MlpPolicy", make_env(), **kwargs)
-    full.learn(1_000, callback=callbacks(tmp_path / "full", checkpoints=False))  # nothing recorded: the same run
-    run = TEDQN("MlpPolicy", make_env(), **kwargs)
-    with pytest.warns(UserWarning, match="recorded from now on"):  # the first checkpoint (200 steps)
-        run.learn(1_000, callback=callbacks(tmp_path / "run"))
+
+    def model() -> TEDQN:
+        algo = TEDQN("MlpPolicy", make_env(), **kwargs)
+        if reset_before_learn:
+            algo.get_env().reset()  # takes the seeded reset: learn()'s own continues the envs' RNGs
+        return algo
+
+    full = model()
+    full.learn(600, callback=callbacks(tmp_path / "full", checkpoints=False))  # nothing recorded: the same run
+    run = model()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        run.learn(600, callback=callbacks(tmp_path / "run"))  # checkpoints at 200 and 400 steps
+    messages = [str(warning.message) for warning in caught]
+    assert any("began unrecorded" in m for m in messages) == reset_before_learn, messages
+    assert any("could not be" in m for m in messages) == reset_before_learn, messages  # nothing else unsaved
 
     def resumed_from(steps: int, folder: Path, edit=None) -> TEDQN:
         for checkpoint in (tmp_path / "run").glob("checkpoint_*_steps"):
@@ -555,30 +568,32 @@ def test_an_ezpickle_env_resumes_by_replaying_its_episode(tmp_path):
                 shutil.copytree(checkpoint, folder / checkpoint.name)
         if edit is not None:
             _edit_state(folder / f"checkpoint_{steps}_steps" / "state.pkl", edit)
-        model = TEDQN.load_checkpoint(str(folder), env=make_env())
-        assert model.num_timesteps == steps
-        model.resume(callback=callbacks(folder))
-        return model
+        resumed = TEDQN.load_checkpoint(str(folder), env=make_env())
+        assert resumed.num_timesteps == steps
+        resumed.resume(callback=callbacks(folder))
+        return resumed
 
-    EVALUATIONS = "evaluations.npz"
-
-    def same(model: TEDQN, folder: Path) -> bool:  # the weights and every evaluation
-        weights = zip(full.policy.state_dict().values(), model.policy.state_dict().values(), strict=True)
+    def same(resumed: TEDQN, folder: Path) -> bool:  # the weights and every evaluation
+        weights = zip(full.policy.state_dict().values(), resumed.policy.state_dict().values(), strict=True)
+        evaluations = "evaluations.npz"
         return all(th.equal(a, b) for a, b in weights) and _same_evaluations(
-            tmp_path / "full" / EVALUATIONS, folder / EVALUATIONS
+            tmp_path / "full" / evaluations, folder / evaluations
         )
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # nothing is reset
-        exact = resumed_from(800, tmp_path / "exact")
-    assert same(exact, tmp_path / "exact")
+    for steps in (400,) if reset_before_learn else (200, 400):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # nothing is reset
+            exact = resumed_from(steps, tmp_path / f"exact{steps}")
+        assert same(exact, tmp_path / f"exact{steps}")
+    if reset_before_learn:
+        with pytest.warns(UserWarning, match="not restored"):
+            first = resumed_from(200, tmp_path / "first")
+        assert first.num_timesteps == 600 and not same(first, tmp_path / "first")
+        return
 
     def without_episodes(state):
         for sub_env in state["env"]["sub_envs"]:
             sub_env["episode"] = None
 
     with pytest.raises(AssertionError):  # the control: a new env stepped without its episode has no lander
-        resumed_from(800, tmp_path / "control", without_episodes)
-    with pytest.warns(UserWarning, match="not restored"):
-        first = resumed_from(200, tmp_path / "first")
-    assert first.num_timesteps == 1_000 and not same(first, tmp_path / "first")
+        resumed_from(400, tmp_path / "control", without_episodes)
