@@ -561,6 +561,9 @@ def test_an_ezpickle_env_resumes_by_replaying_its_episode(tmp_path, reset_before
     messages = [str(warning.message) for warning in caught]
     assert any("began unrecorded" in m for m in messages) == reset_before_learn, messages
     assert any("could not be" in m for m in messages) == reset_before_learn, messages  # nothing else unsaved
+    if not reset_before_learn:  # the first checkpoint holds an episode begun by learn()'s seeded reset
+        first_state = pickle.loads((tmp_path / "run" / "checkpoint_200_steps" / "state.pkl").read_bytes())
+        assert any(sub_env["episode"]["kwargs"].get("seed") is not None for sub_env in first_state["env"]["sub_envs"])
 
     def resumed_from(steps: int, folder: Path, edit=None) -> TEDQN:
         for checkpoint in (tmp_path / "run").glob("checkpoint_*_steps"):
