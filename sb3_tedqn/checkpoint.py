@@ -407,13 +407,12 @@ def vec_env_state(venv: VecEnv) -> dict[str, Any] | None:
         return None
     try:
         # a SubprocVecEnv's sub-envs are pickled in their worker processes and sent back
-        saved = (
+        sub_envs = (
             [_sub_env_state_or_error(env) for env in base.envs] if isinstance(base, DummyVecEnv) else _in_workers(base, "save")
         )
-        for sub_env in saved:
+        for sub_env in sub_envs:
             if isinstance(sub_env, Exception):
                 raise sub_env
-        sub_envs = saved
     except Exception as error:  # an env with C handles (some simulators): resumed runs start new episodes
         warnings.warn(f"The env could not be pickled ({error!r}); a resumed run resets it.", stacklevel=3)
         return None
