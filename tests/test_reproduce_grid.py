@@ -4,33 +4,107 @@ The code that ships reproduces a committed grid cell bit for bit.
 ``tedqn`` seed 5 of ``docs/results/CartPole-v1`` (the package's CartPole-v1 entry, full budget, trained from an
 earlier commit) is rerun through the same grid machinery with the grid's own ``grid.json`` settings, and its
 ``result.json`` (every evaluation, every episode end, every Q diagnostic) must equal the committed one exactly.
-A change to the training path that alters any number fails here; the grids then need rerunning. (Bit-identity
-assumes the same CPU kernels as the machine that trained the grid; the project's machines share one kind.)
+A change to the training path that alters any number fails here; the grids then need rerunning.
+
+Bit-identity holds only on the kind of processor that trained the cell: torch's matrix products round
+differently on other CPUs (the grid ran on an AVX-512 machine; on an AVX2 AMD EPYC the same code parts from it
+after some thousand steps). So the cell's rerun on another kind of machine is committed beside the grid, under
+``reproductions/<machine>/`` with the machine and the code that produced it, recorded with
+
+    python -m tests.test_reproduce_grid --record
+
+from code whose rerun still equals the grid's on the grid's own kind of machine. The test compares with that
+file where this machine's kind has one, and with the grid's cell otherwise.
 """
 
 import json
+import re
+import shutil
+import sys
 from pathlib import Path
 
 from sb3_tedqn.compare import GridSpec, run_grid
+from sb3_tedqn.compare.provenance import machine, machine_name
 
 GRID = Path(__file__).resolve().parents[1] / "docs" / "results" / "CartPole-v1"
 LABEL, SEED = "tedqn", 5
 
 
-def test_a_committed_grid_cell_is_reproduced_bit_for_bit(tmp_path):
+def machine_folder() -> Path:
+    """``reproductions/<this machine>``: processor, torch kernels and version, as a folder name."""
+    return GRID / "reproductions" / re.sub(r"[^A-Za-z0-9.+-]+", "_", machine_name(machine()))
+
+
+def rerun(out: Path) -> Path:
+    """Run the cell through the grid machinery under ``out``; the folder of its run."""
     spec = json.loads((GRID / "grid.json").read_text())
     grid = GridSpec(
         env=spec["env"], algos=(LABEL,), seeds=(SEED,), n_timesteps=spec["n_timesteps"], setting=spec["setting"],
         eval_freq=spec["eval_freq"], eval_episodes=spec["eval_episodes"], q_eval_freq=spec["q_eval_freq"],
         params=tuple(spec["params"]),
     )  # fmt: skip
-    [status] = run_grid(grid, tmp_path, workers=1)
+    [status] = run_grid(grid, out, workers=1)
     assert status["state"] == "done", status
-    rerun = json.loads((tmp_path / "runs" / LABEL / f"seed{SEED}" / "result.json").read_text())
-    committed = json.loads((GRID / "runs" / LABEL / f"seed{SEED}" / "result.json").read_text())
-    assert rerun.keys() == committed.keys()
+    return out / "runs" / LABEL / f"seed{SEED}"
+
+
+def grid_cell() -> Path:
+    return GRID / "runs" / LABEL / f"seed{SEED}"
+
+
+def reference() -> Path:
+    """The committed run this machine must reproduce: its kind's reproduction, or else the grid's own cell."""
+    own = machine_folder() / LABEL / f"seed{SEED}"
+    return own if (own / "result.json").exists() else grid_cell()
+
+
+def test_a_committed_grid_cell_is_reproduced_bit_for_bit(tmp_path):
+    expected = reference()
+    result = json.loads((rerun(tmp_path) / "result.json").read_text())
+    committed = json.loads((expected / "result.json").read_text())
+    hint = (
+        f"compared with {expected.relative_to(GRID.parent)}; this machine: {machine_name(machine())}. On a kind of "
+        "machine with no reproduction of its own the cell can differ with the same code: record one with "
+        "`python -m tests.test_reproduce_grid --record` from a commit whose rerun equals the grid's cell"
+    )
+    assert result.keys() == committed.keys(), hint
     for key in committed:
-        assert rerun[key] == committed[key], f"{key} differs from the committed run"
+        assert result[key] == committed[key], f"{key} differs from the committed run ({hint})"
     # control: the comparison tells runs apart (another seed's committed files differ)
     other = json.loads((GRID / "runs" / LABEL / f"seed{SEED + 1}" / "result.json").read_text())
-    assert other["episode_ends"] != rerun["episode_ends"]
+    assert other["episode_ends"] != result["episode_ends"]
+
+
+def test_reproductions_name_their_machine_and_code():
+    """Each committed reproduction was trained on the machine its folder names, from recorded code, and differs
+    from the grid's cell (one that equals it is not needed)."""
+    cell = json.loads((grid_cell() / "result.json").read_text())
+    for status_file in GRID.glob("reproductions/*/*/seed*/status.json"):
+        assert json.loads((status_file.parent / "result.json").read_text()) != cell, status_file
+        status = json.loads(status_file.read_text())
+        folder = status_file.parents[2].name
+        assert folder == re.sub(r"[^A-Za-z0-9.+-]+", "_", machine_name(status["machine"])), status_file
+        assert status["state"] == "done" and status["code"]["commit"], status_file
+        assert not status["code"]["commit"].endswith("+dirty"), status_file
+
+
+def record() -> None:
+    """Rerun the cell here and copy its files under ``reproductions/<this machine>/``."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run = rerun(Path(tmp))
+        target = machine_folder() / LABEL / f"seed{SEED}"
+        target.mkdir(parents=True, exist_ok=True)
+        shutil.copy(run / "result.json", target / "result.json")
+        status = json.loads((run / "status.json").read_text())
+        status.pop("log", None)
+        (target / "status.json").write_text(json.dumps(status, indent=2))
+    same = json.loads((target / "result.json").read_text()) == json.loads((grid_cell() / "result.json").read_text())
+    print(f"recorded {target} ({'equal to' if same else 'differs from'} the grid's cell)")
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] != ["--record"]:
+        sys.exit("usage: python -m tests.test_reproduce_grid --record")
+    record()

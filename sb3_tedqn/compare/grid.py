@@ -11,7 +11,7 @@ Layout of ``--out``::
         train.log                 stdout and stderr of the run
         logs/                     the zoo's log folder (model, evaluations.npz, monitor.csv, config)
         q_diagnostic.npz          the held-out Q / overestimation series
-        status.json               written last: {"state": "done" | "failed", "code": {version, commit}, ...}
+        status.json               written last: {"state": "done" | "failed", "code": {version, commit}, "machine", ...}
 
 A run counts as finished only once its ``status.json`` says ``done``. Runs checkpoint every ``checkpoint_freq``
 env steps (default: a tenth of the budget) into ``logs/<algo>/<env>_1/checkpoints/``; an unfinished run is
@@ -35,7 +35,7 @@ from typing import Any
 
 import yaml
 
-from sb3_tedqn.compare.provenance import code_version
+from sb3_tedqn.compare.provenance import code_version, machine
 from sb3_tedqn.zoo import ZOO_ALGOS, hyperparams_file, validate_hyperparams
 from sb3_tedqn.zoo.hyperparams import check_env, load_entry, parse_zoo_params, resolve_entry
 
@@ -169,7 +169,8 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
         checkpoint = run_checkpoint(folder) if folder.exists() else None
     except CheckpointError as error:  # checkpoints, all damaged: the run fails and its folder is left as it is
         reason = f"{error} (nothing was deleted; remove {folder} to run it again from the start)"
-        status = {"state": "failed", "reason": reason, "algo": run.label, "seed": run.seed, "code": code_version()}
+        status = {"state": "failed", "reason": reason, "algo": run.label, "seed": run.seed, "code": code_version(),
+                  "machine": machine()}  # fmt: skip
         _write_status(folder, status)
         return status
     if folder.exists() and checkpoint is None:
@@ -202,7 +203,8 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
             preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
         ).returncode  # fmt: skip
     status = {"state": "done" if code == 0 else "failed", "returncode": code, "seconds": time.time() - start,
-              "log": str(folder / "train.log"), "algo": run.label, "seed": run.seed, "code": code_version()}  # fmt: skip
+              "log": str(folder / "train.log"), "algo": run.label, "seed": run.seed, "code": code_version(),
+              "machine": machine()}  # fmt: skip
     if checkpoint is not None:
         status["resumed_from"] = checkpoint.name
     if code == 0:

@@ -2,8 +2,14 @@
 Which code produced a run: the package version and, when the package is imported from a git checkout, its
 commit (with ``+dirty`` when tracked files under the package differ from that commit). Written into each run's
 ``status.json`` and gathered into ``grid.json``, so that a report names the code behind every number.
+
+And which machine: a run is bit for bit the same only on a CPU whose floating-point kernels are the same (torch's
+matrix products take other code paths, with other roundings, on other processors: a CartPole-v1 run trained on
+an AVX-512 machine parts from its rerun on an AVX2 AMD EPYC after some thousand steps, with identical code). So
+``status.json`` also records the processor (vendor, family, model), torch's CPU kernel level and torch's version.
 """
 
+import platform
 import subprocess
 from functools import cache
 from pathlib import Path
@@ -28,6 +34,42 @@ def code_version() -> dict[str, Any]:
     if commit is not None and _git(["status", "--porcelain", "--untracked-files=no", "--", str(package)], package.parent):
         commit += "+dirty"
     return {"version": sb3_tedqn.__version__, "commit": commit}
+
+
+@cache
+def machine() -> dict[str, Any]:
+    """``{"cpu": "AuthenticAMD family 25 model 1", "kernels": "AVX2", "torch": "2.13.0+cpu"}``: what a run's bits
+    depend on besides the code (the processor as ``/proc/cpuinfo`` names it, torch's CPU capability)."""
+    import torch
+
+    fields: dict[str, str] = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            fields.setdefault(key.strip(), value.strip())
+    except OSError:
+        pass
+    if "vendor_id" in fields:
+        cpu = f"{fields['vendor_id']} family {fields.get('cpu family', '?')} model {fields.get('model', '?')}"
+    else:
+        cpu = platform.processor() or platform.machine()
+    return {"cpu": cpu, "kernels": torch.backends.cpu.get_cpu_capability(), "torch": torch.__version__}
+
+
+def machine_name(record: dict[str, Any] | None) -> str:
+    """``AuthenticAMD family 25 model 1, AVX2, torch 2.13.0+cpu``; ``unrecorded`` for older runs."""
+    if not record:
+        return "unrecorded"
+    return f"{record.get('cpu')}, {record.get('kernels')}, torch {record.get('torch')}"
+
+
+def describe_machines(records: list[dict[str, Any] | None]) -> str:
+    """One line for a report: each machine with its count of runs."""
+    counts: dict[str, int] = {}
+    for record in records:
+        name = machine_name(record)
+        counts[name] = counts.get(name, 0) + 1
+    return "; ".join(f"{name} ({n} run{'s' * (n != 1)})" for name, n in counts.items())
 
 
 def describe(codes: list[dict[str, Any]]) -> str:

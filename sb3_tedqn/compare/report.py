@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_tedqn.compare.grid import run_status
-from sb3_tedqn.compare.provenance import describe
+from sb3_tedqn.compare.provenance import describe, describe_machines
 
 CENTRAL = "tedqn"
 FILE_BUDGET = "the hyperparameter file's n_timesteps"
@@ -32,6 +32,7 @@ def load_run(folder: Path) -> dict[str, Any] | None:
         "timesteps": np.asarray(saved["timesteps"]),
         "scores": np.asarray(saved["episode_returns"], dtype=float).mean(axis=1),
         "code": status.get("code"),
+        "machine": status.get("machine"),
     }
     if "episode_ends" in saved:
         run["episode_ends"] = np.asarray(saved["episode_ends"])
@@ -149,6 +150,8 @@ def render_markdown(
              f"evaluation every {grid['eval_freq']} steps over {grid['eval_episodes']} episodes; "
              f"reward threshold {threshold}.", "",
              f"Code: {grid.get('code_summary', 'unrecorded')}.", "",
+             f"Machines: {grid.get('machine_summary', 'unrecorded')} (runs are bit for bit the same only on the "
+             "same kind of processor).", "",
              "| algorithm | final score | best policy | threshold reached | first step (mean ± std) | first episode | "
              "IQM final [95% CI] | P(TEDQN > it) [95% CI] | TEDQN vs it: mean | std |",
              "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -258,7 +261,9 @@ def make_report(out: str | Path, reps: int = 2000, first_seeds: int | None = Non
     if not runs:
         raise ValueError(f"No finished run under {out}")
     env = grid["env"]
-    grid = {**grid, "code_summary": describe([run.get("code") or {} for seeds in runs.values() for run in seeds])}
+    every = [run for seeds in runs.values() for run in seeds]
+    grid = {**grid, "code_summary": describe([run.get("code") or {} for run in every]),
+            "machine_summary": describe_machines([run.get("machine") for run in every])}  # fmt: skip
     table = summarise(env, runs)
     intervals = interval_estimates(table, reps=reps)
     figures = plot(env, runs, out) if first_seeds is None else []
