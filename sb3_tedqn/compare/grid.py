@@ -392,6 +392,10 @@ def ray_executor(address: str | None) -> Executor:
     def execute(runs: list[RunSpec], workers: int, progress: Progress) -> list[dict[str, Any]]:
         import ray
 
+        if address is None:
+            # A local Ray instance starts its workers at nice 15: beside any other work (a second grid, a test
+            # process) the runs then crawl (two 1,000-step CartPole-v1 runs: 450 s against 44 s at nice 0).
+            os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)
         # A task whose worker dies is retried (max_retries) and, since the run's folder holds its checkpoints,
         # resumes from the last one: --out must be on a filesystem that every node of the cluster shares.
