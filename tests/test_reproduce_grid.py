@@ -35,17 +35,18 @@ def machine_folder() -> Path:
     return GRID / "reproductions" / re.sub(r"[^A-Za-z0-9.+-]+", "_", machine_name(machine()))
 
 
-def rerun(out: Path) -> Path:
-    """Run the cell through the grid machinery under ``out``; the folder of its run."""
-    spec = json.loads((GRID / "grid.json").read_text())
+def rerun(out: Path, grid_dir: Path = GRID, label: str = LABEL, seed: int = SEED) -> Path:
+    """Run a cell of a committed grid through the grid machinery under ``out``, with the grid's own ``grid.json``
+    settings; the folder of its run."""
+    spec = json.loads((grid_dir / "grid.json").read_text())
     grid = GridSpec(
-        env=spec["env"], algos=(LABEL,), seeds=(SEED,), n_timesteps=spec["n_timesteps"], setting=spec["setting"],
+        env=spec["env"], algos=(label,), seeds=(seed,), n_timesteps=spec["n_timesteps"], setting=spec["setting"],
         eval_freq=spec["eval_freq"], eval_episodes=spec["eval_episodes"], q_eval_freq=spec["q_eval_freq"],
         params=tuple(spec["params"]),
     )  # fmt: skip
     [status] = run_grid(grid, out, workers=1)
     assert status["state"] == "done", status
-    return out / "runs" / LABEL / f"seed{SEED}"
+    return out / "runs" / label / f"seed{seed}"
 
 
 def grid_cell() -> Path:
@@ -104,7 +105,33 @@ def record() -> None:
     print(f"recorded {target} ({'equal to' if same else 'differs from'} the grid's cell)")
 
 
+def verify(grid_dir: Path, label: str, seed: int) -> None:
+    """Rerun a committed cell here and add to ``<grid>/reproductions.json`` whether it equals the committed one
+    (with the code and the machine of the rerun, and the first training episode that differs)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run = rerun(Path(tmp), grid_dir, label, seed)
+        result = json.loads((run / "result.json").read_text())
+        status = json.loads((run / "status.json").read_text())
+    committed = json.loads((grid_dir / "runs" / label / f"seed{seed}" / "result.json").read_text())
+    pairs = zip(result["episode_ends"], committed["episode_ends"], strict=False)
+    first = next((i + 1 for i, (a, b) in enumerate(pairs) if a != b), None)
+    entry = {"algo": label, "seed": seed, "equal": result == committed, "first_differing_episode": first,
+             "code": status["code"], "machine": status["machine"]}  # fmt: skip
+    record_file = grid_dir / "reproductions.json"
+    entries = json.loads(record_file.read_text()) if record_file.exists() else []
+    entries.append(entry)
+    record_file.write_text(json.dumps(entries, indent=2) + "\n")
+    print(json.dumps(entry))
+
+
+USAGE = "usage: python -m tests.test_reproduce_grid --record | --verify docs/results/<grid> <algo> <seed>"
+
 if __name__ == "__main__":
-    if sys.argv[1:] != ["--record"]:
-        sys.exit("usage: python -m tests.test_reproduce_grid --record")
-    record()
+    if sys.argv[1:] == ["--record"]:
+        record()
+    elif sys.argv[1:2] == ["--verify"] and len(sys.argv) == 5:
+        verify(Path(sys.argv[2]), sys.argv[3], int(sys.argv[4]))
+    else:
+        sys.exit(USAGE)
