@@ -89,6 +89,23 @@ def test_reproductions_name_their_machine_and_code():
         assert not status["code"]["commit"].endswith("+dirty"), status_file
 
 
+def test_recorded_checks_agree_with_the_committed_files():
+    """Where a grid's reproductions.json compares two committed runs (``rerun`` names the other grid's cell), its
+    verdict and first differing episode are recomputed here from the two files."""
+    checked = 0
+    for record_file in GRID.parent.glob("*/reproductions.json"):
+        for entry in json.loads(record_file.read_text()):
+            if "rerun" not in entry:
+                continue
+            a = json.loads((record_file.parent / entry["compared_with"]).read_text())
+            b = json.loads((GRID.parent / entry["rerun"] / "result.json").read_text())
+            pairs = zip(b["episode_ends"], a["episode_ends"], strict=False)
+            first = next((i + 1 for i, (x, y) in enumerate(pairs) if x != y), None)
+            assert (entry["equal"], entry["first_differing_episode"]) == (a == b, first), entry
+            checked += 1
+    assert checked >= 10
+
+
 def record() -> None:
     """Rerun the cell here and copy its files under ``reproductions/<this machine>/``."""
     import tempfile
@@ -117,8 +134,9 @@ def verify(grid_dir: Path, label: str, seed: int) -> None:
     committed = json.loads((grid_dir / "runs" / label / f"seed{seed}" / "result.json").read_text())
     pairs = zip(result["episode_ends"], committed["episode_ends"], strict=False)
     first = next((i + 1 for i, (a, b) in enumerate(pairs) if a != b), None)
-    entry = {"algo": label, "seed": seed, "equal": result == committed, "first_differing_episode": first,
-             "code": status["code"], "machine": status["machine"]}  # fmt: skip
+    entry = {"algo": label, "seed": seed, "compared_with": f"runs/{label}/seed{seed}/result.json",
+             "equal": result == committed, "first_differing_episode": first, "code": status["code"],
+             "machine": status["machine"]}  # fmt: skip
     record_file = grid_dir / "reproductions.json"
     entries = json.loads(record_file.read_text()) if record_file.exists() else []
     entries.append(entry)
