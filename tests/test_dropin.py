@@ -55,8 +55,8 @@ def test_files_of_version_0_1_load(name):
     ensemble = model.policy.target_ensemble
     obs = th.as_tensor(expected["obs"])
     assert [ensemble.newest, ensemble.n_present] == expected[f"{name}_ring"].tolist()
-    # to float32 rounding: the stored values were computed on another processor, whose matrix products round
-    # differently (up to 3e-8 here); a member in the wrong place or a wrong weight is off by 1e-2 or more
+    # to float32 rounding: the stored values were computed on another kind of processor, whose floating-point
+    # results differ (by up to 3e-8 here); a member in the wrong place or a wrong weight is off by 1e-2 or more
     members = ensemble(obs).numpy()
     np.testing.assert_allclose(members, expected[f"{name}_members"], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(model.q_net(obs).detach().numpy(), expected[f"{name}_online"], rtol=1e-5, atol=1e-6)

@@ -6,8 +6,8 @@ earlier commit) is rerun through the same grid machinery with the grid's own ``g
 ``result.json`` (every evaluation, every episode end, every Q diagnostic) must equal the committed one exactly.
 A change to the training path that alters any number fails here; the grids then need rerunning.
 
-Bit-identity holds only on the kind of processor that trained the cell: torch's matrix products round
-differently on other CPUs (the grid ran on an AVX-512 machine; on an AVX2 AMD EPYC the same code parts from it
+Bit-identity holds only on the kind of processor that trained the cell: torch's floating-point results
+differ on other CPUs (the grid ran on an AVX-512 machine; on an AVX2 AMD EPYC the same code parts from it
 after some thousand steps). So the cell's rerun on another kind of machine is committed beside the grid, under
 ``reproductions/<machine>/`` with the machine and the code that produced it, recorded with
 
@@ -30,9 +30,20 @@ GRID = Path(__file__).resolve().parents[1] / "docs" / "results" / "CartPole-v1"
 LABEL, SEED = "tedqn", 5
 
 
+def folder_name(record: dict) -> str:
+    """A machine record (processor, torch kernels and version) as a folder name."""
+    return re.sub(r"[^A-Za-z0-9.+-]+", "_", machine_name(record))
+
+
 def machine_folder() -> Path:
-    """``reproductions/<this machine>``: processor, torch kernels and version, as a folder name."""
-    return GRID / "reproductions" / re.sub(r"[^A-Za-z0-9.+-]+", "_", machine_name(machine()))
+    """``reproductions/<this machine>``."""
+    return GRID / "reproductions" / folder_name(machine())
+
+
+def first_differing_episode(a: dict, b: dict) -> int | None:
+    """The first training episode (1-based) whose end differs between two runs' ``result.json``, or None."""
+    pairs = zip(a["episode_ends"], b["episode_ends"], strict=False)
+    return next((i + 1 for i, (x, y) in enumerate(pairs) if x != y), None)
 
 
 def rerun(out: Path, grid_dir: Path = GRID, label: str = LABEL, seed: int = SEED) -> Path:
@@ -84,7 +95,7 @@ def test_reproductions_name_their_machine_and_code():
         assert json.loads((status_file.parent / "result.json").read_text()) != cell, status_file
         status = json.loads(status_file.read_text())
         folder = status_file.parents[2].name
-        assert folder == re.sub(r"[^A-Za-z0-9.+-]+", "_", machine_name(status["machine"])), status_file
+        assert folder == folder_name(status["machine"]), status_file
         assert status["state"] == "done" and status["code"]["commit"], status_file
         assert not status["code"]["commit"].endswith("+dirty"), status_file
 
@@ -99,9 +110,7 @@ def test_recorded_checks_agree_with_the_committed_files():
                 continue
             a = json.loads((record_file.parent / entry["compared_with"]).read_text())
             b = json.loads((GRID.parent / entry["rerun"] / "result.json").read_text())
-            pairs = zip(b["episode_ends"], a["episode_ends"], strict=False)
-            first = next((i + 1 for i, (x, y) in enumerate(pairs) if x != y), None)
-            assert (entry["equal"], entry["first_differing_episode"]) == (a == b, first), entry
+            assert (entry["equal"], entry["first_differing_episode"]) == (a == b, first_differing_episode(b, a)), entry
             checked += 1
     assert checked >= 10
 
@@ -132,10 +141,9 @@ def verify(grid_dir: Path, label: str, seed: int) -> None:
         result = json.loads((run / "result.json").read_text())
         status = json.loads((run / "status.json").read_text())
     committed = json.loads((grid_dir / "runs" / label / f"seed{seed}" / "result.json").read_text())
-    pairs = zip(result["episode_ends"], committed["episode_ends"], strict=False)
-    first = next((i + 1 for i, (a, b) in enumerate(pairs) if a != b), None)
     entry = {"algo": label, "seed": seed, "compared_with": f"runs/{label}/seed{seed}/result.json",
-             "equal": result == committed, "first_differing_episode": first, "code": status["code"],
+             "equal": result == committed, "first_differing_episode": first_differing_episode(result, committed),
+             "code": status["code"],
              "machine": status["machine"]}  # fmt: skip
     record_file = grid_dir / "reproductions.json"
     entries = json.loads(record_file.read_text()) if record_file.exists() else []

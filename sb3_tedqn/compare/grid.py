@@ -394,7 +394,7 @@ def ray_executor(address: str | None) -> Executor:
 
         if address is None:
             # A local Ray instance starts its workers at nice 15: beside any other work (a second grid, a test
-            # process) the runs then crawl (two 1,000-step CartPole-v1 runs: 450 s against 44 s at nice 0).
+            # process) the runs then crawl (a test's two 1,000-step CartPole-v1 runs: 450 s; at nice 0, 44 s).
             os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)
         # A task whose worker dies is retried (max_retries) and, since the run's folder holds its checkpoints,

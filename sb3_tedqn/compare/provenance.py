@@ -3,14 +3,15 @@ Which code produced a run: the package version and, when the package is imported
 commit (with ``+dirty`` when tracked files under the package differ from that commit). Written into each run's
 ``status.json`` and gathered into ``grid.json``, so that a report names the code behind every number.
 
-And which machine: a run is bit for bit the same only on a CPU whose floating-point kernels are the same (torch's
-matrix products take other code paths, with other roundings, on other processors: a CartPole-v1 run trained on
-an AVX-512 machine parts from its rerun on an AVX2 AMD EPYC after some thousand steps, with identical code). So
+And which machine: a run is bit for bit the same only on the same kind of processor (torch's floating-point
+results differ between kinds, most likely in MKL's matrix products: a CartPole-v1 run trained on an AVX-512
+machine parts from its rerun on an AVX2 AMD EPYC after some thousand steps, with identical code). So
 ``status.json`` also records the processor (vendor, family, model), torch's CPU kernel level and torch's version.
 """
 
 import platform
 import subprocess
+from collections import Counter
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -63,18 +64,20 @@ def machine_name(record: dict[str, Any] | None) -> str:
     return f"{record.get('cpu')}, {record.get('kernels')}, torch {record.get('torch')}"
 
 
+def _counted(names: list[str], separator: str) -> str:
+    """``name (3 runs)<separator>other (1 run)``, in the order first seen."""
+    counts = Counter(names)
+    return separator.join(f"{name} ({n} run{'s' * (n != 1)})" for name, n in counts.items())
+
+
 def describe_machines(records: list[dict[str, Any] | None]) -> str:
     """One line for a report: each machine with its count of runs."""
-    counts: dict[str, int] = {}
-    for record in records:
-        name = machine_name(record)
-        counts[name] = counts.get(name, 0) + 1
-    return "; ".join(f"{name} ({n} run{'s' * (n != 1)})" for name, n in counts.items())
+    return _counted([machine_name(record) for record in records], "; ")
 
 
 def describe(codes: list[dict[str, Any]]) -> str:
     """One line for a report: ``sb3-tedqn 0.2.0 at 1a2b3c4d5e6f (12 runs), ...``; ``unrecorded`` for older runs."""
-    counts: dict[str, int] = {}
+    names = []
     for code in codes:
         if not code:
             name = "unrecorded (runs older than the recording of code versions)"
@@ -83,5 +86,5 @@ def describe(codes: list[dict[str, Any]]) -> str:
             name = f"sb3-tedqn {code.get('version')}"
             if commit:
                 name += f" at {commit[:12]}" + ("+dirty" if commit.endswith("+dirty") else "")
-        counts[name] = counts.get(name, 0) + 1
-    return ", ".join(f"{name} ({n} run{'s' * (n != 1)})" for name, n in counts.items())
+        names.append(name)
+    return _counted(names, ", ")
