@@ -32,7 +32,9 @@ def _mlp_layers(template: nn.Module) -> list[nn.Module] | None:
     if any(True for _ in extractor.parameters()) or any(True for _ in extractor.buffers()):
         return None
     layers = list(q_net)
-    if not all(isinstance(layer, (nn.Linear, *_ELEMENTWISE, DuelingAggregation)) for layer in layers):
+    if not all(isinstance(layer, (nn.Linear, nn.LayerNorm, *_ELEMENTWISE, DuelingAggregation)) for layer in layers):
+        return None
+    if any(isinstance(layer, nn.LayerNorm) and len(layer.normalized_shape) != 1 for layer in layers):
         return None
     return layers
 
@@ -66,12 +68,17 @@ class TargetEnsemble(nn.Module):
         if n_members > 1:
             self.register_buffer("member_ages", self._ages_tensor(self._order))
         self._mlp = _mlp_layers(template)
-        # per layer of a batchable MLP: its elementwise module, or the keys of its stacked weight and bias
-        self._mlp_plan: list[tuple[str, str | None] | nn.Module] | None = None
+        # per layer of a batchable MLP: its elementwise module, or a linear / LayerNorm layer's kind and the keys of
+        # its stacked weight and bias (None where it has none)
+        self._mlp_plan: list[tuple[nn.Module, str | None, str | None] | nn.Module] | None = None
         if self._mlp is not None:
             self._mlp_plan = [
-                (self._key(f"q_net.{i}.weight"), self._key(f"q_net.{i}.bias") if layer.bias is not None else None)
-                if isinstance(layer, nn.Linear)
+                (
+                    layer,
+                    self._key(f"q_net.{i}.weight") if getattr(layer, "weight", None) is not None else None,
+                    self._key(f"q_net.{i}.bias") if getattr(layer, "bias", None) is not None else None,
+                )
+                if isinstance(layer, (nn.Linear, nn.LayerNorm))
                 else layer
                 for i, layer in enumerate(self._mlp)
             ]
@@ -178,13 +185,23 @@ class TargetEnsemble(nn.Module):
             if isinstance(step, nn.Module):
                 hidden = step(hidden)
                 continue
-            weight = buffers[step[0]].transpose(1, 2)  # [K, in, out]
+            layer, weight_key, bias_key = step
+            bias = buffers[bias_key].unsqueeze(1) if bias_key is not None else None  # [K, 1, out]
+            if isinstance(layer, nn.LayerNorm):  # normalise each member's rows, then its own affine map
+                hidden = th.nn.functional.layer_norm(hidden, layer.normalized_shape, eps=layer.eps)
+                if weight_key is not None:
+                    hidden = hidden * buffers[weight_key].unsqueeze(1)
+                if bias is not None:
+                    hidden = hidden + bias
+                continue
+            assert weight_key is not None
+            weight = buffers[weight_key].transpose(1, 2)  # [K, in, out]
             if hidden.dim() == 2:  # first layer: the features are shared by every member
                 hidden = th.matmul(hidden, weight)  # [K, batch, out]
-                if step[1] is not None:
-                    hidden = hidden + buffers[step[1]].unsqueeze(1)
-            elif step[1] is not None:
-                hidden = th.baddbmm(buffers[step[1]].unsqueeze(1), hidden, weight)
+                if bias is not None:
+                    hidden = hidden + bias
+            elif bias is not None:
+                hidden = th.baddbmm(bias, hidden, weight)
             else:
                 hidden = th.bmm(hidden, weight)
         return hidden

@@ -1,5 +1,6 @@
 """SB3's DQN policies plus the target ensemble, so that the policy's state dict carries every snapshot."""
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ from torch import nn
 
 from sb3_tedqn.dueling import DuelingQNetwork
 from sb3_tedqn.ensemble import TargetEnsemble
+from sb3_tedqn.layer_norm import with_layer_norm
 
 
 class TEDQNPolicy(DQNPolicy):
@@ -26,6 +28,9 @@ class TEDQNPolicy(DQNPolicy):
 
     :param n_targets: K, the number of target snapshots (set by the algorithm from its ``n_targets``)
     :param dueling: a dueling head (``DuelingQNetwork``) for the online network and every target snapshot
+    :param layer_norm: a LayerNorm after every hidden linear layer of the Q-network's head, before its activation
+        (Linear -> LayerNorm -> activation, as in PQN), in the online network and every target snapshot, each with
+        its own LayerNorm parameters. The features extractor (``NatureCNN``, ``CombinedExtractor``) is unchanged.
     """
 
     target_ensemble: TargetEnsemble
@@ -44,10 +49,13 @@ class TEDQNPolicy(DQNPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_targets: int | None = None,
         dueling: bool = False,
+        layer_norm: bool = False,
     ) -> None:
-        if not isinstance(dueling, (bool, np.bool_)):
-            raise ValueError(f"`policy_kwargs['dueling']` must be a bool, got {dueling!r}")
+        for name, flag in (("dueling", dueling), ("layer_norm", layer_norm)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"`policy_kwargs['{name}']` must be a bool, got {flag!r}")
         self.dueling = bool(dueling)
+        self.layer_norm = bool(layer_norm)
         if n_targets is None:
             raise ValueError(
                 f"{type(self).__name__} needs `n_targets`. If you are loading a model saved by sb3_tedqn "
@@ -68,18 +76,28 @@ class TEDQNPolicy(DQNPolicy):
         )
 
     def make_q_net(self) -> QNetwork:
-        if not self.dueling:
-            return super().make_q_net()
-        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
-        return DuelingQNetwork(**net_args).to(self.device)
+        if self.dueling:
+            net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+            q_net: QNetwork = DuelingQNetwork(**net_args).to(self.device)
+        else:
+            q_net = super().make_q_net()
+        if self.layer_norm:
+            q_net.q_net = with_layer_norm(q_net.q_net).to(self.device)
+        return q_net
 
     def _build(self, lr_schedule: Schedule) -> None:
+        if self.layer_norm and not self.net_arch:
+            warnings.warn(
+                f"`layer_norm=True` with net_arch={self.net_arch}: the Q-network's head has no hidden layer, so no "
+                "LayerNorm is added (give net_arch a hidden layer, e.g. [512] after a CNN)",
+                stacklevel=2,
+            )
         super()._build(lr_schedule)
         self.target_ensemble = TargetEnsemble(self.q_net_target, self.n_targets)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(n_targets=self.n_targets, dueling=self.dueling)
+        data.update(n_targets=self.n_targets, dueling=self.dueling, layer_norm=self.layer_norm)
         return data
 
 
@@ -103,6 +121,7 @@ class CnnPolicy(TEDQNPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_targets: int | None = None,
         dueling: bool = False,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -117,6 +136,7 @@ class CnnPolicy(TEDQNPolicy):
             optimizer_kwargs,
             n_targets,
             dueling,
+            layer_norm,
         )
 
 
@@ -137,6 +157,7 @@ class MultiInputPolicy(TEDQNPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_targets: int | None = None,
         dueling: bool = False,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -151,4 +172,5 @@ class MultiInputPolicy(TEDQNPolicy):
             optimizer_kwargs,
             n_targets,
             dueling,
+            layer_norm,
         )

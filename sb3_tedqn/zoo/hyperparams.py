@@ -27,8 +27,9 @@ ZOO_KEYS = frozenset(
 )  # fmt: skip
 # Keys of this package, turned into zoo / SB3 arguments by ``resolve_entry`` before rl_zoo3 reads the entry:
 # ``exploration_steps``; ``per`` (true, or a mapping of PrioritizedReplayBuffer's alpha / beta / final_beta /
-# epsilon) for prioritized replay; ``dueling`` (true) for a dueling head
-PACKAGE_KEYS = frozenset({"exploration_steps", "per", "dueling"})
+# epsilon) for prioritized replay; ``dueling`` (true) for a dueling head; ``layer_norm`` (true) for LayerNorm in the
+# Q-network's hidden layers
+PACKAGE_KEYS = frozenset({"exploration_steps", "per", "dueling", "layer_norm"})
 # TEDQN arguments a YAML entry must not set (the zoo sets them itself)
 _NOT_FROM_YAML = frozenset({"policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
 
@@ -132,8 +133,9 @@ def resolve_entry(entry: dict[str, Any], n_timesteps: int | None = None) -> dict
         entry["replay_buffer_class"] = "PrioritizedReplayBuffer"
         if isinstance(per, dict) and per:
             entry["replay_buffer_kwargs"] = _merged(entry.get("replay_buffer_kwargs"), per)
-    if entry.pop("dueling", False):
-        entry["policy_kwargs"] = _merged(entry.get("policy_kwargs"), {"dueling": True})
+    for key in ("dueling", "layer_norm"):  # policy options: into policy_kwargs
+        if entry.pop(key, False):
+            entry["policy_kwargs"] = _merged(entry.get("policy_kwargs"), {key: True})
     return entry
 
 
@@ -154,7 +156,7 @@ def _check_value(key: str, value: Any, entry: dict[str, Any]) -> None:
         check_target_decay(value)
     elif key == "target_mix":
         check_target_mix(value)
-    elif key == "dueling" and not isinstance(value, bool):
+    elif key in ("dueling", "layer_norm") and not isinstance(value, bool):
         raise ValueError(f"expected true or false, got {value!r}")
     elif key == "per":
         accepted = ", ".join(sorted(PRIORITY_ARGUMENTS))
