@@ -345,6 +345,12 @@ def test_summary_across_grids_is_rendered_from_their_reports(tmp_path):
         poi = report["intervals"]["probability_of_improvement"]["dqn"]
         expected = f"| {report['env']} | dqn | {poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}] |"
         assert expected in table
+        area = report["intervals"]["probability_of_improvement_area"]["dqn"]
+        speed = "TEDQN faster" if area["ci95"][0] > 0.5 else "TEDQN slower" if area["ci95"][1] < 0.5 else "tie"
+        assert f" | {area['point']:.2f} [{area['ci95'][0]:.2f}, {area['ci95'][1]:.2f}] | {speed} |" in table
+        first = report["table"]["dqn"]["reach_step_range"]
+        reached = f"{report['table']['dqn']['reached']}/{report['table']['dqn']['seeds']}"
+        assert f"/ {first['median']:,.0f} ({reached}) |" in table
     assert "| CartPole-v1 | dqn | 0.86 [0.74, 0.97] | TEDQN better |" in table
     assert "| MountainCar-v0 | dqn | 0.09 [0.00, 0.25] | TEDQN worse |" in table
     assert verdict([0.45, 0.9]) == "tie" and verdict([0.51, 0.9]) == "TEDQN better" and verdict([0.1, 0.49]) == "TEDQN worse"
@@ -358,9 +364,19 @@ def test_summary_across_grids_is_rendered_from_their_reports(tmp_path):
     assert "| CartPole-v1 | dqn | 0.86 [0.74, 0.97] | TEDQN better |" in table
 
 
+def _area_by_hand(timesteps, scores):
+    """The trapezoid-free area the report uses: each evaluation stands for the steps since the previous one."""
+    total, previous = 0.0, 0
+    for step, score in zip(timesteps, scores, strict=True):
+        total += (step - previous) * score
+        previous = step
+    return total / timesteps[-1]
+
+
 def test_pairs_report_the_probability_of_improvement_of_each_pair(tmp_path):
-    """P(A > B) of the pairs report against the formula written out (the share of (a, b) run pairs with a > b,
-    ties counted half) on a committed grid; an interval wholly above 0.5 reads as a win, one holding 0.5 a tie."""
+    """P(A > B) of the pairs report, on the final score and on the area, against the formula written out (the share
+    of (a, b) run pairs with a > b, ties counted half) on a committed grid, with the areas computed by hand from the
+    runs' evaluations; the reading follows the rule: the final score's interval first, then the area's."""
     import shutil
 
     from sb3_tedqn.compare.report import make_pairs
@@ -368,13 +384,88 @@ def test_pairs_report_the_probability_of_improvement_of_each_pair(tmp_path):
     grid = shutil.copytree(ROOT / "docs" / "results" / "CartPole-v1-select", tmp_path / "grid")
     result = make_pairs(grid, [("tedqn", "dqn"), ("adqn", "tedqn")], reps=200)
     finals = json.loads((grid / "report.json").read_text())["table"]
+
+    def areas(label):
+        out = []
+        for seed in json.loads((grid / "grid.json").read_text())["seeds"]:
+            saved = json.loads((grid / "runs" / label / f"seed{seed}" / "result.json").read_text())
+            out.append(_area_by_hand(saved["timesteps"], np.mean(saved["episode_returns"], axis=1)))
+        return out
+
     for row in result["pairs"]:
         a, b = finals[row["a"]]["finals"], finals[row["b"]]["finals"]
         expected = np.mean([(x > y) + 0.5 * (x == y) for x in a for y in b])
         assert row["point"] == pytest.approx(expected)
+        area_a, area_b = areas(row["a"]), areas(row["b"])
+        assert row["area_point"] == pytest.approx(np.mean([(x > y) + 0.5 * (x == y) for x in area_a for y in area_b]))
         low, high = row["ci95"]
         assert low <= row["point"] <= high
-        assert row["reading"] == (f"{row['a']} better" if low > 0.5 else f"{row['b']} better" if high < 0.5 else "tie")
+        a_low, a_high = row["area_ci95"]
+        speed = "faster" if a_low > 0.5 else "slower" if a_high < 0.5 else None
+        expected_reading = (f"{row['a']} better" if low > 0.5 else f"{row['a']} worse" if high < 0.5 else None)
+        if expected_reading is None:
+            expected_reading = f"{row['a']} {speed}" if speed else "tie"
+        assert row["reading"].split(",")[0] == expected_reading
     assert "| tedqn | dqn |" in (grid / "pairs.md").read_text()
     with pytest.raises(ValueError, match="no finished run of 'nope'"):
         make_pairs(grid, [("nope", "dqn")])
+
+
+def test_learning_speed_in_the_report_from_the_evaluations(tmp_path):
+    """The report's area and first step at the threshold, against values computed here from each run's evaluations
+    of a committed grid; its final-score figures are the committed report's, unchanged by the added measure (the
+    area's bootstrap draws come after them). Control: the area is not the final score."""
+    import shutil
+
+    from sb3_tedqn.compare.report import make_report
+
+    source = ROOT / "docs" / "results" / "CartPole-v1-select"
+    committed = json.loads((source / "report.json").read_text())
+    grid = shutil.copytree(source, tmp_path / "grid")
+    report = make_report(grid, reps=2000)
+    assert report["intervals"]["iqm"] == committed["intervals"]["iqm"]
+    assert report["intervals"]["probability_of_improvement"] == committed["intervals"]["probability_of_improvement"]
+    seeds = json.loads((grid / "grid.json").read_text())["seeds"]
+    for label, row in report["table"].items():
+        areas, firsts = [], []
+        for seed in seeds:
+            saved = json.loads((grid / "runs" / label / f"seed{seed}" / "result.json").read_text())
+            scores = np.mean(saved["episode_returns"], axis=1)
+            areas.append(_area_by_hand(saved["timesteps"], scores))
+            reached = [step for step, score in zip(saved["timesteps"], scores, strict=True) if score >= 475]
+            if reached:
+                firsts.append(reached[0])
+        assert row["areas"] == pytest.approx(areas)
+        assert row["area"]["mean"] == pytest.approx(np.mean(areas))
+        assert row["finals"] != pytest.approx(areas)
+        if firsts:
+            assert row["reach_step_range"] == {"median": np.median(firsts), "min": min(firsts), "max": max(firsts)}
+        else:
+            assert row["reach_step_range"] is None
+    iqm_area = report["intervals"]["iqm_area"]
+    assert set(iqm_area) == set(report["table"])
+    assert set(report["intervals"]["probability_of_improvement_area"]) == set(report["table"]) - {"tedqn"}
+    markdown = (grid / "report.md").read_text()
+    assert "| IQM area [95% CI] |" in markdown
+    tedqn = iqm_area["tedqn"]
+    assert f"| tedqn | {report['table']['tedqn']['area']['mean']:.1f} ± " in markdown
+    assert f"{tedqn['point']:.1f} [{tedqn['ci95'][0]:.1f}, {tedqn['ci95'][1]:.1f}]" in markdown
+
+
+@pytest.mark.parametrize(
+    ("final", "area", "expected"),
+    [
+        ((0.6, 0.9), (0.1, 0.4), "A better, but slower"),
+        ((0.6, 0.9), (0.4, 0.6), "A better"),
+        ((0.1, 0.4), (0.6, 0.9), "A worse, but faster"),
+        ((0.1, 0.4), (0.1, 0.4), "A worse, and slower"),
+        ((0.4, 0.6), (0.6, 0.9), "A faster"),
+        ((0.4, 0.6), (0.1, 0.4), "A slower"),
+        ((0.4, 0.6), (0.45, 0.7), "tie"),
+        ((0.5, 0.9), (0.6, 0.9), "A faster"),  # an interval that reaches 0.5 is not above it
+    ],
+)
+def test_the_reading_rule(final, area, expected):
+    from sb3_tedqn.compare.report import reading
+
+    assert reading("A", "B", list(final), list(area)) == expected

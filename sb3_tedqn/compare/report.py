@@ -5,6 +5,10 @@ Per algorithm, over seeds: mean ± std of the final evaluation score and of the 
 Table 1 form); the step and episode at which the evaluation score first reaches the env's reward threshold,
 with how many seeds got there; TEDQN's improvement and standard-deviation reduction over each baseline in %;
 IQM with 95% stratified-bootstrap confidence intervals and the probability of improvement (rliable).
+
+Learning speed, beside the final score: the **area** under the evaluation curve divided by the budget (the mean of
+a run's evaluations, each standing for the ``eval_freq`` steps before it), with its IQM and P(TEDQN > it) as for
+the final score, and the first step at the threshold with its median and range over the seeds that reach it.
 Figures: learning curves (mean, min–max band) and held-out predicted Q next to the actual discounted return.
 """
 
@@ -60,11 +64,24 @@ def _mean_std(values: list[float]) -> dict[str, float]:
     return {"mean": float(np.mean(values)), "std": float(np.std(values)), "n": len(values)}
 
 
+def area(run: dict[str, Any]) -> float:
+    """The area under a run's evaluation curve divided by its budget: the mean of its evaluations, each standing for
+    the steps since the one before (the first for the steps since 0), which are equally spaced in a grid."""
+    steps, scores = np.asarray(run["timesteps"], dtype=float), np.asarray(run["scores"], dtype=float)
+    widths = np.diff(steps, prepend=0.0)
+    return float(np.sum(widths * scores) / steps[-1])
+
+
+def _median_min_max(values: list[float]) -> dict[str, float]:
+    return {"median": float(np.median(values)), "min": float(np.min(values)), "max": float(np.max(values))}
+
+
 def summarise(env: str, runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     threshold = gym.spec(env).reward_threshold
     table: dict[str, Any] = {}
     for algo, seeds in runs.items():
         finals = [float(r["scores"][-1]) for r in seeds]
+        areas = [area(r) for r in seeds]
         bests = [float(r["scores"].max()) for r in seeds]
         reach_steps, reach_episodes = [], []
         if threshold is not None:
@@ -80,6 +97,9 @@ def summarise(env: str, runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]
             "threshold": threshold, "reached": len(reach_steps), "seeds": len(seeds),
             "reach_step": _mean_std(reach_steps) if reach_steps else None,
             "reach_episode": _mean_std(reach_episodes) if reach_episodes else None,
+            "areas": areas, "area": _mean_std(areas), "reach_steps": reach_steps,
+            "budget": float(max(r["timesteps"][-1] for r in seeds)),
+            "reach_step_range": _median_min_max(reach_steps) if reach_steps else None,
         }  # fmt: skip
     if CENTRAL in table:
         central = table[CENTRAL]
@@ -109,27 +129,56 @@ def q_summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     return summary
 
 
+#: The per-run measures that get interval estimates: the key of their per-seed values in a table row, and the
+#: suffix of their keys in ``interval_estimates`` (the final score's keys have none)
+MEASURES = {"final": ("finals", ""), "area": ("areas", "_area")}
+
+
+def _scores(table: dict[str, Any], measure: str) -> dict[str, np.ndarray]:
+    key = MEASURES[measure][0]
+    return {algo: np.asarray(row[key], dtype=float).reshape(-1, 1) for algo, row in table.items()}
+
+
+def probabilities_of_improvement(
+    scores: dict[str, np.ndarray], pairs: list[tuple[str, str]], reps: int
+) -> list[dict[str, Any]]:
+    """P(A > B) with its 95% stratified bootstrap interval (rliable) for each pair of labels of ``scores``."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    if not pairs:
+        return []
+    indexed = {str(i): (scores[a], scores[b]) for i, (a, b) in enumerate(pairs)}  # labels may hold commas
+    point, interval = rly.get_interval_estimates(indexed, metrics.probability_of_improvement, reps=reps)
+    return [{"point": float(point[str(i)]), "ci95": [float(v) for v in np.ravel(interval[str(i)])]} for i in range(len(pairs))]
+
+
 def interval_estimates(table: dict[str, Any], reps: int = 2000, seed: int = 0) -> dict[str, Any]:
-    """IQM of the final scores with 95% stratified bootstrap CIs, and P(TEDQN > baseline), with rliable."""
+    """
+    IQM with 95% stratified bootstrap CIs, and P(TEDQN > baseline), with rliable: of the final scores (keys ``iqm``,
+    ``probability_of_improvement``), then of the areas (``iqm_area``, ``probability_of_improvement_area``). One
+    random stream from ``seed``, the final score's draws first, so that adding a measure leaves its figures as
+    they were.
+    """
     from rliable import library as rly
     from rliable import metrics
 
     np.random.seed(seed)
-    scores = {algo: np.asarray(row["finals"], dtype=float).reshape(-1, 1) for algo, row in table.items()}
     iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
-    point, intervals = rly.get_interval_estimates(scores, iqm, reps=reps)
-    result: dict[str, Any] = {
-        "iqm": {a: {"point": float(point[a][0]), "ci95": [float(v) for v in intervals[a][:, 0]]} for a in scores}
-    }
-    if CENTRAL in scores:
-        others = [a for a in scores if a != CENTRAL]
-        pairs = {str(i): (scores[CENTRAL], scores[a]) for i, a in enumerate(others)}  # labels may hold commas
-        if pairs:
-            p_point, p_int = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
-            result["probability_of_improvement"] = {
-                a: {"point": float(p_point[str(i)]), "ci95": [float(v) for v in np.ravel(p_int[str(i)])]}
-                for i, a in enumerate(others)
-            }
+    result: dict[str, Any] = {}
+    for measure, (key, suffix) in MEASURES.items():
+        if not all(key in row for row in table.values()):  # a table without this measure's per-seed values
+            continue
+        scores = _scores(table, measure)
+        point, intervals = rly.get_interval_estimates(scores, iqm, reps=reps)
+        result["iqm" + suffix] = {
+            a: {"point": float(point[a][0]), "ci95": [float(v) for v in intervals[a][:, 0]]} for a in scores
+        }
+        if CENTRAL in scores:
+            others = [a for a in scores if a != CENTRAL]
+            if others:
+                estimates = probabilities_of_improvement(scores, [(CENTRAL, a) for a in others], reps)
+                result["probability_of_improvement" + suffix] = dict(zip(others, estimates, strict=True))
     return result
 
 
@@ -174,6 +223,7 @@ def render_markdown(
     lines += ["", "Final score: the last evaluation's mean return; best policy: the best evaluation. "
               "\"TEDQN vs it\": (TEDQN − it) / |it| of the mean final score, and 1 − std(TEDQN) / std(it) "
               "of its spread over seeds.", ""]  # fmt: skip
+    lines += _speed_lines(table, intervals)
     if q:
         lines += ["Value estimates at the last diagnostic, per seed (held-out max Q; on greedy episodes, predicted max Q "
                   "and the discounted return actually obtained from the same states):", "",
@@ -189,6 +239,29 @@ def render_markdown(
                   "(one every q_eval_freq steps), then the median and range over seeds.", ""]  # fmt: skip
     lines += [f"![{Path(f).stem}]({Path(f).name})" for f in figures]
     return "\n".join(lines) + "\n"
+
+
+def _interval(estimate: dict[str, Any] | None, digits: int) -> str:
+    if estimate is None:
+        return "—"
+    return f"{estimate['point']:.{digits}f} [{estimate['ci95'][0]:.{digits}f}, {estimate['ci95'][1]:.{digits}f}]"
+
+
+def _speed_lines(table: dict[str, Any], intervals: dict[str, Any]) -> list[str]:
+    """The learning-speed table: the area under the evaluation curve and the first step at the threshold."""
+    lines = ["Learning speed: the area under the evaluation curve divided by the budget (the mean of the run's "
+             "evaluations), and the first evaluation step at or above the threshold over the seeds that reach it.", "",
+             "| algorithm | area (mean ± std) | IQM area [95% CI] | P(TEDQN > it), area [95% CI] | threshold reached "
+             "| first step: median [min, max] |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for algo, row in table.items():
+        reach = row.get("reach_step_range")
+        first = "—" if reach is None else f"{reach['median']:,.0f} [{reach['min']:,.0f}, {reach['max']:,.0f}]"
+        lines.append(
+            f"| {algo} | {_fmt(row['area'])} | {_interval(intervals.get('iqm_area', {}).get(algo), 1)} | "
+            f"{_interval(intervals.get('probability_of_improvement_area', {}).get(algo), 2)} | "
+            f"{row['reached']}/{row['seeds']} | {first} |"
+        )
+    return [*lines, ""]
 
 
 def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str]:
@@ -278,44 +351,72 @@ def make_report(out: str | Path, reps: int = 2000, first_seeds: int | None = Non
     return report
 
 
-def make_pairs(out: str | Path, pairs: list[tuple[str, str]], reps: int = 2000, seed: int = 0) -> dict[str, Any]:
+def reading(a: str, b: str, final_ci: list[float], area_ci: list[float]) -> str:
     """
-    P(A > B) with its 95% bootstrap interval (rliable's probability of improvement on the final scores) for each
-    pair (A, B) of labels of the grid under ``out``, into ``out/pairs.md`` and ``pairs.json``. An interval above 0.5
-    reads "A better", below 0.5 "B better", otherwise a tie.
+    The reading of A against B from P(A > B) on the final score and on the area (95% intervals): better / worse when
+    the final score's interval excludes 0.5 (the area's reading said beside it), else faster / slower when the
+    area's does, else a tie.
     """
-    from rliable import library as rly
-    from rliable import metrics
 
+    def side(ci: list[float]) -> int:
+        return 1 if ci[0] > 0.5 else -1 if ci[1] < 0.5 else 0
+
+    final, speed = side(final_ci), side(area_ci)
+    if final:
+        extra = (
+            {1: ", and faster", -1: ", but slower", 0: ""}[speed]
+            if final > 0
+            else {1: ", but faster", -1: ", and slower", 0: ""}[speed]
+        )
+        return f"{a} {'better' if final > 0 else 'worse'}{extra}"
+    return {1: f"{a} faster", -1: f"{a} slower", 0: "tie"}[speed]
+
+
+def make_pairs(
+    out: str | Path, pairs: list[tuple[str, str]], reps: int = 2000, seed: int = 0, first_seeds: int | None = None
+) -> dict[str, Any]:
+    """
+    P(A > B) with its 95% bootstrap interval (rliable's probability of improvement), on the final score and on the
+    area under the evaluation curve, for each pair (A, B) of labels of the grid under ``out``, into
+    ``out/pairs.md`` and ``pairs.json`` (with ``first_seeds`` N, over the grid's first N seeds only, into
+    ``pairs_first<N>.*``). The reading: A better (or worse) when the final score's interval excludes 0.5, else A
+    faster (or slower) when the area's does, else a tie.
+    """
     out = Path(out)
-    grid, runs = collect(out)
+    grid, runs = collect(out, first_seeds)
     table = summarise(grid["env"], runs)
     for label in {label for pair in pairs for label in pair}:
         if label not in table:
             raise ValueError(f"no finished run of {label!r} under {out}; labels: {', '.join(table)}")
     np.random.seed(seed)
-    scores = {algo: np.asarray(row["finals"], dtype=float).reshape(-1, 1) for algo, row in table.items()}
-    point, interval = rly.get_interval_estimates(
-        {str(i): (scores[a], scores[b]) for i, (a, b) in enumerate(pairs)}, metrics.probability_of_improvement, reps=reps
-    )
+    finals = probabilities_of_improvement(_scores(table, "final"), pairs, reps)
+    areas = probabilities_of_improvement(_scores(table, "area"), pairs, reps)
     rows = []
-    for i, (a, b) in enumerate(pairs):
-        low, high = (float(v) for v in np.ravel(interval[str(i)]))
-        reading = f"{a} better" if low > 0.5 else f"{b} better" if high < 0.5 else "tie"
-        rows.append({"a": a, "b": b, "point": float(point[str(i)]), "ci95": [low, high], "reading": reading,
-                     "final_a": table[a]["final"], "final_b": table[b]["final"]})  # fmt: skip
+    for (a, b), final, speed in zip(pairs, finals, areas, strict=True):
+        rows.append({"a": a, "b": b, "point": final["point"], "ci95": final["ci95"],
+                     "area_point": speed["point"], "area_ci95": speed["ci95"],
+                     "reading": reading(a, b, final["ci95"], speed["ci95"]),
+                     "final_a": table[a]["final"], "final_b": table[b]["final"],
+                     "area_a": table[a]["area"], "area_b": table[b]["area"],
+                     "seeds_a": table[a]["seeds"], "seeds_b": table[b]["seeds"]})  # fmt: skip
     lines = [f"# {grid['env']}: pairwise comparisons", "",
-             f"Seeds {grid['seeds']}; P(A > B): the probability that a run of A ends above a run of B (final scores), "
-             f"with its 95% stratified bootstrap interval ({reps} resamples).", "",
-             "| A | B | P(A > B) [95% CI] | final score A | final score B | reading |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+             f"Seeds {grid['seeds']}; P(A > B): the probability that a run of A ends above a run of B, on the final "
+             "score and on the area under the evaluation curve (the mean of its evaluations), each with its 95% "
+             f"stratified bootstrap interval ({reps} resamples). Reading: A better (worse) when the final score's "
+             "interval lies above (below) 0.5; otherwise A faster (slower) when the area's does; otherwise a tie.", "",
+             "| A | B | P(A > B), final [95% CI] | P(A > B), area [95% CI] | final score A | final score B | area A "
+             "| area B | seeds (A, B) | reading |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for row in rows:
         lines.append(
             f"| {row['a']} | {row['b']} | {row['point']:.2f} [{row['ci95'][0]:.2f}, {row['ci95'][1]:.2f}] | "
-            f"{_fmt(row['final_a'])} | {_fmt(row['final_b'])} | {row['reading']} |"
+            f"{row['area_point']:.2f} [{row['area_ci95'][0]:.2f}, {row['area_ci95'][1]:.2f}] | "
+            f"{_fmt(row['final_a'])} | {_fmt(row['final_b'])} | {_fmt(row['area_a'])} | {_fmt(row['area_b'])} | "
+            f"{row['seeds_a']}, {row['seeds_b']} | {row['reading']} |"
         )
-    (out / "pairs.md").write_text("\n".join(lines) + "\n")
+    name = "pairs" if first_seeds is None else f"pairs_first{first_seeds}"
+    (out / f"{name}.md").write_text("\n".join(lines) + "\n")
     result = {"env": grid["env"], "seeds": grid["seeds"], "pairs": rows}
-    (out / "pairs.json").write_text(json.dumps(result, indent=2))
-    print(f"pairs: {out / 'pairs.md'}")
+    (out / f"{name}.json").write_text(json.dumps(result, indent=2))
+    print(f"pairs: {out / f'{name}.md'}")
     return result

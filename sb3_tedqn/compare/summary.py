@@ -1,7 +1,9 @@
 """
 One summary across tasks, rendered from the grids' committed ``report.json`` files (no training, no bootstrap):
-P(TEDQN > X) with its 95% interval per task and baseline, in rliable's style, and each task's IQM of the final
-score with its interval. ``sb3-tedqn report --summary GRID [GRID ...] --out FOLDER`` writes ``summary.md``,
+P(TEDQN > X) with its 95% interval per task and baseline, in rliable's style, on the final score and (where the
+report has it) on the area under the evaluation curve; each task's IQM of the final score with its interval; and
+the first step at the threshold (median over the seeds that reach it, as a share of the budget).
+``sb3-tedqn report --summary GRID [GRID ...] --out FOLDER`` writes ``summary.md``,
 ``summary.json`` and ``summary.png`` there.
 """
 
@@ -18,12 +20,16 @@ def collect_summary(grids: list[Path]) -> dict[str, Any]:
         report = json.loads((grid / "report.json").read_text())
         intervals, table = report["intervals"], report["table"]
         poi = intervals.get("probability_of_improvement", {})
+        poi_area = intervals.get("probability_of_improvement_area", {})
+        shown = [label for label in ("tedqn", *BASELINES) if label in table]
         tasks.append({
             "env": report["env"],
             "grid": grid.name,
             "seeds": {label: row["seeds"] for label, row in table.items()},
             "poi": {b: poi[b] for b in BASELINES if b in poi},
+            "poi_area": {b: poi_area[b] for b in BASELINES if b in poi_area},
             "iqm": {label: intervals["iqm"][label] for label in ("tedqn", *BASELINES) if label in intervals["iqm"]},
+            "first_step": {label: _first_step(table[label]) for label in shown},
         })  # fmt: skip
     envs = [task["env"] for task in tasks]
     for task in tasks:  # a task run in two grids (a confirmation on fresh seeds) is told apart by the grid's name
@@ -33,22 +39,50 @@ def collect_summary(grids: list[Path]) -> dict[str, Any]:
     return {"tasks": tasks}
 
 
+def _first_step(row: dict[str, Any]) -> dict[str, Any] | None:
+    """The median first step at the threshold over the seeds that reach it, with how many do, and the budget."""
+    reach, budget = row.get("reach_step_range"), row.get("budget")
+    if budget is None:  # a report rendered before the learning-speed measures
+        return None
+    median = None if reach is None else reach["median"]
+    return {"median": median, "reached": row["reached"], "seeds": row["seeds"], "budget": budget}
+
+
 def verdict(ci: list[float]) -> str:
     low, high = ci
     return "TEDQN better" if low > 0.5 else "TEDQN worse" if high < 0.5 else "tie"
 
 
+def speed_verdict(ci: list[float]) -> str:
+    low, high = ci
+    return "TEDQN faster" if low > 0.5 else "TEDQN slower" if high < 0.5 else "tie"
+
+
+def _ci(estimate: dict[str, Any] | None, digits: int) -> str:
+    if estimate is None:
+        return "—"
+    return f"{estimate['point']:.{digits}f} [{estimate['ci95'][0]:.{digits}f}, {estimate['ci95'][1]:.{digits}f}]"
+
+
+def _first(step: dict[str, Any] | None) -> str:
+    if step is None:
+        return "—"
+    median = "never" if step["median"] is None else f"{step['median']:,.0f}"
+    return f"{median} ({step['reached']}/{step['seeds']})"
+
+
 def render_summary(summary: dict[str, Any]) -> str:
-    lines = ["| task | vs | P(TEDQN > it) [95% CI] | reading | IQM final, TEDQN [95% CI] | IQM final, it [95% CI] "
-             "| seeds (TEDQN, it) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| task | vs | P(TEDQN > it) [95% CI] | reading | P(TEDQN > it), area [95% CI] | area reading "
+             "| IQM final, TEDQN [95% CI] | IQM final, it [95% CI] | first step at the threshold, TEDQN / it "
+             "| seeds (TEDQN, it) |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for task in summary["tasks"]:
-        iqm = task["iqm"]
+        iqm, first = task["iqm"], task.get("first_step", {})
         for baseline, poi in task["poi"].items():
-            ours, theirs = iqm["tedqn"], iqm[baseline]
+            area = task.get("poi_area", {}).get(baseline)
             lines.append(
-                f"| {task['label']} | {baseline} | {poi['point']:.2f} [{poi['ci95'][0]:.2f}, {poi['ci95'][1]:.2f}] | "
-                f"{verdict(poi['ci95'])} | {ours['point']:.1f} [{ours['ci95'][0]:.1f}, {ours['ci95'][1]:.1f}] | "
-                f"{theirs['point']:.1f} [{theirs['ci95'][0]:.1f}, {theirs['ci95'][1]:.1f}] | "
+                f"| {task['label']} | {baseline} | {_ci(poi, 2)} | {verdict(poi['ci95'])} | {_ci(area, 2)} | "
+                f"{speed_verdict(area['ci95']) if area else '—'} | {_ci(iqm['tedqn'], 1)} | {_ci(iqm[baseline], 1)} | "
+                f"{_first(first.get('tedqn'))} / {_first(first.get(baseline))} | "
                 f"{task['seeds']['tedqn']}, {task['seeds'][baseline]} |"
             )
     return "\n".join(lines) + "\n"
@@ -61,19 +95,25 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     tasks = summary["tasks"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 0.9 + 0.55 * sum(len(t["poi"]) for t in tasks)),
-                             gridspec_kw={"width_ratios": [3, 2]})  # fmt: skip
+    fig, axes = plt.subplots(1, 3, figsize=(15, 0.9 + 0.55 * sum(len(t["poi"]) for t in tasks)),
+                             gridspec_kw={"width_ratios": [3, 2, 1.4]}, layout="constrained")  # fmt: skip
     colors = {"dqn": "tab:blue", "ddqn": "tab:orange", "dsn": "tab:green", "adqn": "tab:purple"}
     labels, y = [], 0
     for task in tasks:
         for baseline, poi in task["poi"].items():
-            low, high = poi["ci95"]
-            axes[0].plot([low, high], [y, y], color=colors[baseline], linewidth=6, alpha=0.6, solid_capstyle="butt")
-            axes[0].plot([poi["point"]], [y], "k|", markersize=14)
+            area = task.get("poi_area", {}).get(baseline)
+            for estimate, offset, style in ((poi, -0.15 if area else 0.0, "-"), (area, 0.15, ":")):
+                if estimate is None:
+                    continue
+                low, high = estimate["ci95"]
+                axes[0].plot([low, high], [y + offset, y + offset], color=colors[baseline], linewidth=5,
+                             alpha=0.6 if style == "-" else 0.35, linestyle=style, solid_capstyle="butt")  # fmt: skip
+                axes[0].plot([estimate["point"]], [y + offset], "k|", markersize=10)
             labels.append(f"{task['label']} vs {baseline} ({task['seeds']['tedqn']}/{task['seeds'][baseline]} seeds)")
             y += 1
     axes[0].axvline(0.5, color="grey", linestyle="--")
-    axes[0].set(xlim=(0, 1), yticks=range(len(labels)), yticklabels=labels, xlabel="P(TEDQN > baseline), 95% CI")
+    axes[0].set(xlim=(0, 1), yticks=range(len(labels)), yticklabels=labels,
+                xlabel="P(TEDQN > baseline), 95% CI\n(upper bar: final score; lower, dotted: area)")  # fmt: skip
     axes[0].invert_yaxis()
     for row, task in enumerate(tasks):  # IQM, scaled per task to [0, 1] by the task's own range of points
         names = list(task["iqm"])
@@ -92,7 +132,21 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
     handles = [plt.Line2D([], [], color="black", linewidth=4, label="tedqn")]
     handles += [plt.Line2D([], [], color=c, linewidth=4, label=n) for n, c in colors.items()]
     axes[1].legend(handles=handles, loc="lower right", fontsize=8)
-    fig.tight_layout()
+    for row, task in enumerate(tasks):  # the first step at the threshold, as a share of the budget
+        names = list(task.get("first_step", {}))
+        for offset, name in enumerate(names):
+            step = task["first_step"][name]
+            if step is None:
+                continue
+            yy = row + (offset - (len(names) - 1) / 2) * 0.15
+            color = "black" if name == "tedqn" else colors.get(name, "grey")
+            if step["median"] is None:  # no seed reached the threshold: a cross past the budget
+                axes[2].plot([1.08], [yy], "x", color=color, markersize=6)
+            else:
+                axes[2].plot([step["median"] / step["budget"]], [yy], "o", color=color, markersize=5)
+    axes[2].set(xlim=(0, 1.12), yticks=range(len(tasks)), yticklabels=[],
+                xlabel="first step at the threshold\n(median, share of the budget;\nx: no seed reached it)")  # fmt: skip
+    axes[2].invert_yaxis()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
