@@ -23,3 +23,5 @@ autodoc_default_options = {"show-inheritance": True}
 autodoc_typehints = "description"
 autodoc_mock_imports: list[str] = []
 suppress_warnings = ["myst.xref_missing"] if os.environ.get("SB3_TEDQN_DOCS_LENIENT") else []
+html_static_path = ["_static"]
+html_css_files = ["tables.css"]  # wide tables wrap their cells instead of scrolling sideways

@@ -20,6 +20,8 @@ import torch as th
 
 from sb3_tedqn import DQN, TEDQN, ResumableCheckpointCallback
 from sb3_tedqn import checkpoint as ckpt
+from sb3_tedqn.checkpoint import callback as ckpt_callback
+from sb3_tedqn.checkpoint import save_load as ckpt_save
 from sb3_tedqn.checkpoint import CheckpointError, latest_checkpoint, list_checkpoints, verify_checkpoint
 from sb3_tedqn.tedqn import NonFiniteError
 
@@ -268,9 +270,9 @@ def test_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch, step)
     elif step == "replay_buffer.pkl":
         monkeypatch.setattr(model, "save_replay_buffer", no_space)
     elif step == "state.pkl":
-        monkeypatch.setattr(ckpt.pickle, "dump", no_space)
+        monkeypatch.setattr(ckpt_save.pickle, "dump", no_space)
     elif step == "manifest":
-        monkeypatch.setattr(ckpt, "write_manifest", no_space)
+        monkeypatch.setattr(ckpt_save, "write_manifest", no_space)
     else:
         real = os.replace
 
@@ -279,7 +281,7 @@ def test_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch, step)
                 no_space()
             real(src, dst)
 
-        monkeypatch.setattr(ckpt.os, "replace", replace)
+        monkeypatch.setattr(ckpt_save.os, "replace", replace)
     with pytest.raises(OSError, match="No space"):
         ckpt.save_checkpoint(model, str(path))  # the same folder: the older checkpoint must survive the failure
     monkeypatch.undo()
@@ -298,7 +300,7 @@ def test_run_goes_on_with_a_warning_when_a_checkpoint_cannot_be_written(tmp_path
             raise OSError(errno.ENOSPC, "No space left on device")
         real(model, path, callback)
 
-    monkeypatch.setattr(ckpt, "save_checkpoint", full_disk_once)
+    monkeypatch.setattr(ckpt_callback, "save_checkpoint", full_disk_once)
     model = TEDQN("MlpPolicy", "CartPole-v1", **SMALL)
     with pytest.warns(UserWarning, match="Checkpoint at 400 steps not written"):
         model.learn(700, callback=ResumableCheckpointCallback(200, str(tmp_path), keep=3))
