@@ -72,7 +72,7 @@ def guard_ops(repeats: int) -> None:
     per_gradient = min(timeit.repeat(checks, number=n, repeat=repeats)) / n
     per_gradient -= min(timeit.repeat(lambda: loss.item(), number=n, repeat=repeats)) / n  # read for the log anyway
     sums = lambda: (math.isfinite(reward.sum(dtype=np.float64)), math.isfinite(observation.sum(dtype=np.float64)))  # noqa: E731
-    per_env = min(timeit.repeat(sums, number=n, repeat=repeats)) / n  # what _check_env_output does
+    per_env = min(timeit.repeat(sums, number=n, repeat=repeats)) / n  # what sb3_tedqn.finite.check_env_output does
     print(f"SB3 DQN gradient step {train * 1e6:.1f} us; the guard adds {per_gradient * 1e6:.2f} us "
           f"({per_gradient / train:.2%})")  # fmt: skip
     print(f"SB3 DQN env step (predict + step) {rollout * 1e6:.1f} us; the guard adds {per_env * 1e6:.2f} us "

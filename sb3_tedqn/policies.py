@@ -13,12 +13,30 @@ from stable_baselines3.common.torch_layers import (
     NatureCNN,
 )
 from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.dqn import policies as sb3_policies
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
 from sb3_tedqn.dueling import DuelingQNetwork
 from sb3_tedqn.ensemble import TargetEnsemble
 from sb3_tedqn.layer_norm import with_layer_norm
+from sb3_tedqn.lean import flat_training_modules, set_flags
+
+
+# Modules that behave differently in train and eval mode: with one of them in the online network, its pass
+# at s' switches to eval mode (see ``TEDQN._online_next_q_values``).
+_MODE_DEPENDENT = (
+    nn.modules.batchnorm._BatchNorm,
+    nn.modules.dropout._DropoutNd,
+    nn.modules.instancenorm._InstanceNorm,
+    nn.RReLU,
+)
+
+
+def has_mode_dependent_module(network: nn.Module) -> bool:
+    """Whether ``network`` holds a module that behaves differently in train and eval mode (BatchNorm, dropout, ...)."""
+    return any(isinstance(module, _MODE_DEPENDENT) for module in network.modules())
 
 
 class TEDQNPolicy(DQNPolicy):
@@ -94,6 +112,16 @@ class TEDQNPolicy(DQNPolicy):
             )
         super()._build(lr_schedule)
         self.target_ensemble = TargetEnsemble(self.q_net_target, self.n_targets)
+        self._flat_modes = flat_training_modules(self.q_net)
+
+    def set_training_mode(self, mode: bool) -> None:
+        """DQN's: the online network and the policy in train or eval mode. The same flags as SB3 sets, from a list
+        of the online network's modules made once, where none overrides ``train()`` (see :mod:`sb3_tedqn.lean`)."""
+        modules = self.__dict__.get("_flat_modes")
+        if modules is None or modules[0] is not self.q_net:  # SB3's walk (also where q_net was replaced)
+            super().set_training_mode(mode)
+            return
+        set_flags([*modules, self], mode)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -174,3 +202,12 @@ class MultiInputPolicy(TEDQNPolicy):
             dueling,
             layer_norm,
         )
+
+
+#: SB3's DQN policies -> this package's (the same networks plus the target ensemble): models saved by SB3's DQN
+#: load into every sb3_tedqn class
+SB3_POLICIES: dict[type[BasePolicy], type[TEDQNPolicy]] = {
+    sb3_policies.DQNPolicy: MlpPolicy,
+    sb3_policies.CnnPolicy: CnnPolicy,
+    sb3_policies.MultiInputPolicy: MultiInputPolicy,
+}

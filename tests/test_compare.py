@@ -402,7 +402,7 @@ def test_pairs_report_the_probability_of_improvement_of_each_pair(tmp_path):
         assert low <= row["point"] <= high
         a_low, a_high = row["area_ci95"]
         speed = "faster" if a_low > 0.5 else "slower" if a_high < 0.5 else None
-        expected_reading = (f"{row['a']} better" if low > 0.5 else f"{row['a']} worse" if high < 0.5 else None)
+        expected_reading = f"{row['a']} better" if low > 0.5 else f"{row['a']} worse" if high < 0.5 else None
         if expected_reading is None:
             expected_reading = f"{row['a']} {speed}" if speed else "tie"
         assert row["reading"].split(",")[0] == expected_reading
