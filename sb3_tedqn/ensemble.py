@@ -12,6 +12,7 @@ from stable_baselines3.dqn.policies import QNetwork
 from torch import nn
 from torch.func import functional_call, vmap
 
+from sb3_tedqn import lean
 from sb3_tedqn.dueling import DuelingAggregation
 from sb3_tedqn.targets import recency_weights
 
@@ -162,7 +163,7 @@ class TargetEnsemble(nn.Module):
     def forward(self, obs: Any) -> th.Tensor:
         """Q-values of every slot at ``obs``: [K, batch, n_actions], in one batched call."""
         if self.n_members == 1:
-            return self.template(obs).unsqueeze(0)
+            return lean.forward(self.template, obs).unsqueeze(0)
         if self._mlp is not None:
             return self._forward_mlp(obs)
         if self._use_vmap:

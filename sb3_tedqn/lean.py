@@ -8,6 +8,10 @@ falls back to SB3's own call wherever the shortcut's precondition does not hold:
   the same flags are set from a list made once;
 - **gradient clipping** (``clip_grad_norm_``): torch's foreach computation for one device and dtype, without
   regrouping the gradients at each step;
+- **the Q-network's forward pass** (at each env step's action and in each gradient step): for SB3's plain
+  ``QNetwork`` (a ``FlattenExtractor`` on a non-image Box space, then linear layers, ReLU or Tanh activations and
+  LayerNorms) with no hook registered anywhere, the same torch functions that its modules' ``forward`` methods
+  call, without the module calls around them;
 - **zeroing the gradients** and **the loss's mean for the log** (one value, one gradient step per call);
 - **Adam's step**: torch's multi-tensor (foreach) Adam, which on CPU gives the same numbers as the per-parameter
   loop that torch picks there by default, in a few calls instead of a Python loop over the parameters. Only for
@@ -17,11 +21,17 @@ falls back to SB3's own call wherever the shortcut's precondition does not hold:
 """
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
+from torch.nn import functional as F
+from torch.nn.modules import module as torch_module
 
 #: the options of ``torch.optim.Adam`` under which its foreach step equals its default CPU step
 _ADAM_DEFAULTS = {"foreach": None, "fused": None, "capturable": False, "differentiable": False}
@@ -42,6 +52,79 @@ def set_flags(modules: list[nn.Module], mode: bool) -> None:
         raise ValueError("training mode is expected to be boolean")
     for module in modules:  # Module.__setattr__ ends in this write for a name that is no parameter, buffer or module
         module.__dict__["training"] = mode
+
+
+_LAYERS = (nn.Linear, nn.ReLU, nn.Tanh, nn.LayerNorm)
+_HOOKS = ("_forward_hooks", "_forward_pre_hooks", "_backward_hooks", "_backward_pre_hooks")
+_GLOBAL_HOOKS = ("_global_forward_hooks", "_global_forward_pre_hooks", "_global_backward_hooks", "_global_backward_pre_hooks")
+
+
+class _Plan(NamedTuple):
+    network: QNetwork
+    extractor: FlattenExtractor
+    flatten: nn.Flatten
+    head: nn.Sequential
+    layers: tuple[nn.Module, ...]
+
+
+def _mlp_plan(network: nn.Module) -> _Plan | None:
+    """The modules that :func:`forward` reads, where ``network`` is SB3's ``QNetwork`` exactly, on a flattened
+    non-image Box space, with a head of plain layers (linear, ReLU, Tanh, LayerNorm)."""
+    if type(network) is not QNetwork or type(network.features_extractor) is not FlattenExtractor:
+        return None
+    space, head = network.observation_space, network.q_net
+    if not isinstance(space, spaces.Box) or is_image_space(space) or type(head) is not nn.Sequential:
+        return None
+    flatten = network.features_extractor.flatten
+    layers = tuple(head)
+    if type(flatten) is not nn.Flatten or not all(type(layer) in _LAYERS for layer in layers):
+        return None
+    return _Plan(network, network.features_extractor, flatten, head, layers)
+
+
+def _plan_holds(plan: _Plan) -> bool:
+    """Whether the network still is the plan's modules, with no hook on any of them nor a global one."""
+    network = plan.network
+    modules = (network, plan.extractor, plan.flatten, plan.head, *plan.layers)
+    return not (
+        th.compiler.is_compiling()
+        or th._C._get_tracing_state()
+        or any(getattr(torch_module, name) for name in _GLOBAL_HOOKS)
+        or any(getattr(module, name) for module in modules for name in _HOOKS)
+        or network.q_net is not plan.head
+        or network.features_extractor is not plan.extractor
+        or plan.extractor.flatten is not plan.flatten
+        or tuple(plan.head._modules.values()) != plan.layers
+    )
+
+
+def forward(network: nn.Module, obs: th.Tensor) -> th.Tensor:
+    """``network(obs)``, computed by the functions its modules call, where it is SB3's plain MLP ``QNetwork`` (see
+    :func:`_mlp_plan`) and no hook is registered on it or globally; ``network(obs)`` itself otherwise."""
+    plan = network.__dict__.get("_lean_plan", False)
+    if plan is False:
+        plan = network.__dict__["_lean_plan"] = _mlp_plan(network)
+    if plan is None or not _plan_holds(plan):
+        return network(obs)
+    # BaseModel.extract_features: preprocess_obs of a non-image Box space (a float cast), then nn.Flatten
+    x = obs.float().flatten(plan.flatten.start_dim, plan.flatten.end_dim)
+    for layer in plan.layers:  # nn.Sequential: each layer's forward, in order
+        if type(layer) is nn.Linear:
+            x = F.linear(x, layer.weight, layer.bias)
+        elif type(layer) is nn.ReLU:
+            x = F.relu(x, inplace=layer.inplace)
+        elif type(layer) is nn.Tanh:
+            x = th.tanh(x)
+        else:
+            x = F.layer_norm(x, layer.normalized_shape, layer.weight, layer.bias, layer.eps)
+    return x
+
+
+def predict(policy: nn.Module, obs: th.Tensor, deterministic: bool) -> th.Tensor:
+    """``policy._predict(obs, deterministic)`` of a DQN policy: the greedy actions, through :func:`forward`."""
+    if type(policy)._predict is not DQNPolicy._predict:  # type: ignore[attr-defined]
+        return policy._predict(obs, deterministic=deterministic)  # type: ignore[operator]
+    return forward(policy.q_net, obs).argmax(dim=1).reshape(-1)  # type: ignore[arg-type]
 
 
 def lean_optimizer(optimizer: th.optim.Optimizer) -> bool:
@@ -106,8 +189,9 @@ def one_device_and_dtype(parameters: Sequence[th.Tensor]) -> bool:
 
 
 def lean_paths(model: Any) -> dict[str, bool]:
-    """Which lean pieces ``model`` (an sb3_tedqn algorithm) takes: ``modes``, ``clip``, ``adam``."""
+    """Which lean pieces ``model`` (an sb3_tedqn algorithm) takes: ``forward``, ``modes``, ``clip``, ``adam``."""
     return {
+        "forward": _mlp_plan(model.q_net) is not None,
         "modes": model.policy._flat_modes is not None,
         "clip": model._clip_parameters is not None,
         "adam": lean_optimizer(model.policy.optimizer),

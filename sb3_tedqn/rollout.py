@@ -14,7 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import RolloutReturn, TrainFreq
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_tedqn import finite
+from sb3_tedqn import finite, lean
 from sb3_tedqn.buffers import _NextActionMixin
 
 
@@ -39,7 +39,7 @@ def predict_batch(model: SB3DQN, observation: object, deterministic: bool) -> np
     if model.policy.training:
         model.policy.set_training_mode(False)
     with th.no_grad():
-        actions = model.policy._predict(th.as_tensor(observation, device=model.device), deterministic=deterministic)
+        actions = lean.predict(model.policy, th.as_tensor(observation, device=model.device), deterministic)
     return actions.cpu().numpy().reshape(-1)
 
 

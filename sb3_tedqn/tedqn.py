@@ -215,7 +215,7 @@ class TEDQN(ResumableMixin, RolloutMixin):
         if self._mode_dependent:
             self.q_net.set_training_mode(False)
         with th.no_grad():
-            online_next = self.q_net(next_observations)
+            online_next = lean.forward(self.q_net, next_observations)
         if self._mode_dependent:
             self.q_net.set_training_mode(True)
         return online_next
@@ -243,7 +243,7 @@ class TEDQN(ResumableMixin, RolloutMixin):
             )
 
         # Q-values of the actions taken, and the Huber loss as in DQN
-        current_q = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
+        current_q = th.gather(lean.forward(self.q_net, replay_data.observations), dim=1, index=replay_data.actions.long())
         if self._prioritized:  # each sample's loss weighted by its importance-sampling weight
             loss = (replay_data.weights * F.smooth_l1_loss(current_q, target_q, reduction="none")).mean()
         else:

@@ -85,7 +85,7 @@ def assert_same_runs(reference, seen_reference, model, seen) -> None:
 def test_lean_dqn_is_sb3_dqn_bit_for_bit(n_envs):
     """Parameters, optimizer state, replay buffer, what a callback reads at each step and the evaluations."""
     reference, seen_reference, model, seen = train_pair(n_envs, 2_400)
-    assert lean_paths(model) == {"modes": True, "clip": True, "adam": True}  # the case takes every lean piece
+    assert lean_paths(model) == {"modes": True, "clip": True, "adam": True, "forward": True}  # the case takes every lean piece
     assert_same_runs(reference, seen_reference, model, seen)
 
 
@@ -93,7 +93,7 @@ def test_a_case_outside_the_lean_optimizer_takes_torchs_step_and_still_equals_sb
     """RMSprop is not the lean Adam: its step is torch's own, and the run still equals SB3's with RMSprop."""
     options = dict(policy_kwargs=dict(KWARGS["policy_kwargs"], optimizer_class=th.optim.RMSprop))
     run = train_pair(1, 1_200, sb3_kwargs=options, ours_kwargs=options)
-    assert lean_paths(run[2]) == {"modes": True, "clip": True, "adam": False}
+    assert lean_paths(run[2]) == {"modes": True, "clip": True, "adam": False, "forward": True}
     assert_same_runs(*run)
 
 
@@ -219,3 +219,58 @@ def test_clipping_falls_back_for_mixed_dtypes():
     assert lean.one_device_and_dtype([th.zeros(2), th.zeros(3)])
     assert not lean.one_device_and_dtype([th.zeros(2), th.zeros(3, dtype=th.float64)])
     assert not lean.one_device_and_dtype([])
+
+
+@pytest.mark.parametrize(
+    "policy_kwargs",
+    [dict(net_arch=[64, 64]), dict(net_arch=[32], activation_fn=nn.Tanh), dict(net_arch=[16, 16], layer_norm=True)],
+)
+def test_forward_is_the_modules_forward(policy_kwargs):
+    """The same outputs and the same gradients as calling the network, on SB3's plain MLP Q-network."""
+    model = TEDQN("MlpPolicy", "CartPole-v1", n_targets=1, policy_kwargs=policy_kwargs, seed=0)
+    net = model.q_net
+    assert lean_paths(model)["forward"]
+    obs = th.randn(64, 4) * 3
+    expected = net(obs)
+    (expected**2).sum().backward()
+    expected_grads = [p.grad.clone() for p in net.parameters()]
+    net.zero_grad()
+    got = lean.forward(net, obs)
+    (got**2).sum().backward()
+    assert th.equal(expected, got)
+    assert all(th.equal(a, p.grad) for a, p in zip(expected_grads, net.parameters(), strict=True))
+
+
+def test_forward_takes_the_module_call_where_a_hook_is_registered():
+    model = TEDQN("MlpPolicy", "CartPole-v1", n_targets=1, seed=0)
+    calls = []
+    handle = model.q_net.q_net[0].register_forward_hook(lambda module, args, out: calls.append(out.shape))
+    lean.forward(model.q_net, th.zeros(3, 4))
+    handle.remove()
+    lean.forward(model.q_net, th.zeros(3, 4))
+    assert calls == [th.Size([3, 64])]  # the hook ran once: while it was registered
+
+
+def test_forward_takes_the_module_call_where_a_layer_was_replaced():
+    model = TEDQN("MlpPolicy", "CartPole-v1", n_targets=1, seed=0)
+    lean.forward(model.q_net, th.zeros(3, 4))  # the plan is made
+    model.q_net.q_net[1] = nn.Sigmoid()
+    assert th.equal(lean.forward(model.q_net, th.ones(3, 4)), model.q_net(th.ones(3, 4)))
+
+
+@pytest.mark.parametrize("case", ["dueling", "image", "dict"])
+def test_networks_outside_the_plan_take_their_own_forward(case):
+    from stable_baselines3.common.envs import FakeImageEnv
+
+    from tests.envs import DictObsEnv
+
+    if case == "dueling":
+        model = TEDQN("MlpPolicy", "CartPole-v1", n_targets=1, policy_kwargs=dict(dueling=True), seed=0)
+    elif case == "image":
+        env = FakeImageEnv(screen_height=36, screen_width=36, n_channels=1, discrete=True)
+        model = TEDQN(
+            "CnnPolicy", env, n_targets=1, buffer_size=100, policy_kwargs=dict(features_extractor_kwargs=dict(features_dim=16))
+        )
+    else:
+        model = TEDQN("MultiInputPolicy", DictObsEnv(), n_targets=1, buffer_size=100)
+    assert not lean_paths(model)["forward"]
