@@ -40,3 +40,20 @@ def test_example_runs(tmp_path, monkeypatch, page, code):
     monkeypatch.setattr(OffPolicyAlgorithm, "learn", short_learn)
     monkeypatch.chdir(tmp_path)
     exec(compile(code, f"{page.name} example", "exec"), {"__name__": "__doc_example__"})
+
+
+def test_the_performance_table_is_the_committed_outputs(tmp_path):
+    """docs/performance.md opens with the table that benchmarks/performance_table.py renders from the JSON outputs
+    in benchmarks/results/; a changed output renders another table (the control), so a stale page fails."""
+    import json
+    import shutil
+
+    from benchmarks import performance_table
+
+    assert performance_table.page_table() == performance_table.render()
+    changed = tmp_path / "results"
+    shutil.copytree(performance_table.RESULTS, changed)
+    data = json.loads((changed / "learn_ratio.json").read_text())
+    data["learn"]["CartPole-v1"]["variants"]["dqn"]["ratio_to_sb3_dqn"] += 0.1
+    (changed / "learn_ratio.json").write_text(json.dumps(data))
+    assert performance_table.render(changed) != performance_table.page_table()
