@@ -13,6 +13,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import FloatSchedule
 from torch.nn import functional as F
 
+from sb3_tedqn import engage as engage_rule
 from sb3_tedqn import finite, lean
 from sb3_tedqn.arguments import (
     DEFAULT_TARGET_MIX,
@@ -31,6 +32,9 @@ from sb3_tedqn.policies import SB3_POLICIES, CnnPolicy, MlpPolicy, MultiInputPol
 from sb3_tedqn.prioritized import _PrioritizedMixin
 from sb3_tedqn.rollout import RolloutMixin
 from sb3_tedqn.targets import NEEDS_NEXT_ACTION, NEEDS_ONLINE_NEXT, blended_target
+
+#: the target of DQN, which a TEDQN with ``engage`` trains on until it engages
+_DQN_MIX = {"dqn": 1.0}
 
 
 SelfTEDQN = TypeVar("SelfTEDQN", bound="TEDQN")
@@ -61,6 +65,12 @@ class TEDQN(ResumableMixin, RolloutMixin):
         first, and at which step) before any parameter is changed by it. ``False`` keeps SB3's behaviour
         (training goes on, and NaNs spread into the parameters). The checks read values that the step computes
         anyway (the loss, read for the log, and the norm returned by gradient clipping).
+    :param engage: off by default (``None``: the ensemble and the blend from the first step). ``"q_bound"``,
+        ``"score_drop"`` or ``"either"`` train as DQN (the target network and the max estimator, bit for bit
+        ``stable_baselines3.DQN``) until the run itself shows the need, then switch on the ensemble and the blend
+        set by the other arguments for the rest of the run: when the values pass what the rewards allow, when
+        the training score falls back after it was learned, or at the first of the two (see
+        :mod:`sb3_tedqn.engage`).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -100,6 +110,7 @@ class TEDQN(ResumableMixin, RolloutMixin):
         target_mix: Mapping[str, float] | None = None,
         compile_train_step: bool | Mapping[str, Any] = False,
         check_finite: bool = True,
+        engage: str | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -113,6 +124,7 @@ class TEDQN(ResumableMixin, RolloutMixin):
         self.target_mix = check_target_mix(DEFAULT_TARGET_MIX if target_mix is None else target_mix)
         self.compile_train_step = check_compile_train_step(compile_train_step)
         self.check_finite = check_bool("check_finite", check_finite)
+        self.engage = engage_rule.check_engage(engage)
         try:
             super().__init__(
                 policy,
@@ -190,20 +202,30 @@ class TEDQN(ResumableMixin, RolloutMixin):
         self._last_step: tuple[Any, ...] | None = None
         self._one = th.ones(1, device=self.device)
         self._compiled_step: tuple[Any, Any] | None = None
-        # what the mix needs, decided once (read at every gradient step)
-        self._need_online_next = not NEEDS_ONLINE_NEXT.isdisjoint(self.target_mix)
-        self._need_next_actions = self.needs_next_actions
+        if self.engage is not None and getattr(self, "engage_state", None) is None:  # a loaded model keeps its own
+            self.engage_state = engage_rule.new_state()
+        self._engage_batch: th.Tensor | None = getattr(self, "_engage_batch", None)  # the batch a check reads next
+        self._set_target()  # what the step computes, decided once (read at every gradient step)
         self._prioritized = isinstance(self.replay_buffer, _PrioritizedMixin)
         # the parameters that gradient clipping reads, listed once where the lean clipping applies
         parameters = list(self.policy.parameters())
         self._clip_policy = self.policy
         self._clip_parameters = parameters if lean.one_device_and_dtype(parameters) else None
 
+    def _set_target(self) -> None:
+        """What the train step computes: the ensemble and the blend, or DQN's target until ``engage`` engages."""
+        self._ensemble_on = self.engage is None or self.engage_state["engaged"]
+        self._mix = self.target_mix if self._ensemble_on else _DQN_MIX
+        self._need_online_next = not NEEDS_ONLINE_NEXT.isdisjoint(self._mix)
+        self._need_next_actions = any(name in NEEDS_NEXT_ACTION for name in self._mix)
+
     def _on_step(self) -> None:
         super()._on_step()
         # The same condition as DQN's target update, which has just run
         if self._n_calls % max(self.target_update_interval // self.n_envs, 1) == 0:
             self.policy.target_ensemble.push(self.q_net_target)
+            if not self._ensemble_on and self.num_timesteps > self.learning_starts and engage_rule.check(self):
+                self._set_target()
 
     def _online_next_q_values(self, next_observations: Any) -> th.Tensor:
         """
@@ -227,7 +249,10 @@ class TEDQN(ResumableMixin, RolloutMixin):
         need_next_actions = self._need_next_actions
         with th.no_grad():
             # every snapshot at s' (with K = 1, the target network itself, as in DQN)
-            member_q = self.policy.target_ensemble(replay_data.next_observations)  # [K, batch, n_actions]
+            if self._ensemble_on:
+                member_q = self.policy.target_ensemble(replay_data.next_observations)  # [K, batch, n_actions]
+            else:  # DQN's target network, until engage engages
+                member_q = lean.forward(self.q_net_target, replay_data.next_observations).unsqueeze(0)
             online_next_q = self._online_next_q_values(replay_data.next_observations) if self._need_online_next else None
             target_q, values = blended_target(
                 replay_data.rewards,
@@ -235,7 +260,7 @@ class TEDQN(ResumableMixin, RolloutMixin):
                 discounts,
                 member_q,
                 weights,
-                self.target_mix,
+                self._mix,
                 online_next_q=online_next_q,
                 next_actions=replay_data.next_actions if need_next_actions else None,
                 next_action_valid=replay_data.next_action_valid if need_next_actions else None,
@@ -285,7 +310,7 @@ class TEDQN(ResumableMixin, RolloutMixin):
         # K = 1 evaluates the target network itself and needs no weights
         weights = (
             self.policy.target_ensemble.weights(self.target_decay_schedule(self._current_progress_remaining))
-            if self.n_targets > 1
+            if self.n_targets > 1 and self._ensemble_on
             else self._one
         )
         step_loss, optimizer_step = self._train_step_functions()
@@ -316,6 +341,7 @@ class TEDQN(ResumableMixin, RolloutMixin):
 
         if gradient_steps > 0:  # the diagnostics of the last gradient step, computed when the logs are written
             self._last_step = (replay_data, discounts, current_q.detach(), target_q, values, member_q, weights)
+            self._engage_batch = member_q  # what the next engage check reads (saved: a resumed run checks the same)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", lean.mean(losses))
@@ -327,8 +353,11 @@ class TEDQN(ResumableMixin, RolloutMixin):
     def _record_diagnostics(self) -> None:
         """Metrics of the last gradient step, before the logs are written (see "Logged metrics")."""
         if self._last_step is not None:
-            record_train_diagnostics(self.logger, self._last_step, self.policy.target_ensemble, self.n_targets)
+            n_targets = len(self._last_step[5])  # 1 where the step was DQN's (engage not engaged yet)
+            record_train_diagnostics(self.logger, self._last_step, self.policy.target_ensemble, n_targets)
             self._last_step = None
+        if self.engage is not None:
+            self.logger.record("train/engaged", int(self.engage_state["engaged"]))
 
     def learn(
         self: SelfTEDQN,
@@ -382,4 +411,6 @@ class TEDQN(ResumableMixin, RolloutMixin):
             "_gradient_step",
             "_clip_policy",
             "_clip_parameters",
+            "_ensemble_on",
+            "_mix",
         ]
