@@ -194,3 +194,18 @@ def test_save_and_load_keep_the_rules_state(tmp_path, monkeypatch):
     loaded = TEDQN.load(tmp_path / "model.zip")
     assert loaded.engage == "either" and loaded.engage_state == model.engage_state and loaded.engage_state["engaged"]
     assert loaded._ensemble_on and loaded._mix == loaded.target_mix
+
+
+def test_a_grid_run_records_whether_and_when_it_engaged(tmp_path, monkeypatch):
+    """``result.json`` of a grid run gets the engagement read from the final model's saved data; a model without a
+    rule gets none."""
+    from sb3_tedqn.compare.grid import _engage_record
+
+    monkeypatch.setattr(engage, "PATIENCE", 0)
+    model = TEDQN("MlpPolicy", "CartPole-v1", engage="score_drop", **dict(KWARGS, learning_starts=100))
+    model.engage_state.update(engaged=True, engaged_at=300, reason="score_drop")  # as a run that engaged leaves it
+    model.save(tmp_path / "engaged.zip")
+    TEDQN("MlpPolicy", "CartPole-v1").save(tmp_path / "plain.zip")
+    assert _engage_record(tmp_path / "engaged.zip") == {"engaged": True, "engaged_at": 300, "reason": "score_drop"}
+    assert _engage_record(tmp_path / "plain.zip") is None
+    assert _engage_record(tmp_path / "missing.zip") is None

@@ -236,7 +236,21 @@ def export_result(folder: Path, algo: str, env: str) -> None:
         result["episode_ends"] = np.cumsum(lengths).astype(int).tolist()
     if (folder / "q_diagnostic.npz").exists():
         result["q"] = {key: value.tolist() for key, value in np.load(folder / "q_diagnostic.npz").items()}
+    engaged = _engage_record(logs[0] / f"{env}.zip")
+    if engaged is not None:
+        result["engage"] = engaged
     (folder / "result.json").write_text(json.dumps(result))
+
+
+def _engage_record(model_file: Path) -> dict[str, Any] | None:
+    """Whether and when a ``TEDQN(engage=...)`` run engaged its ensemble, from its final model's saved data."""
+    import zipfile
+
+    if not model_file.exists():
+        return None
+    with zipfile.ZipFile(model_file) as archive:
+        state = json.loads(archive.read("data")).get("engage_state")
+    return None if not state else {key: state[key] for key in ("engaged", "engaged_at", "reason")}
 
 
 def run_status(folder: Path) -> dict[str, Any] | None:
