@@ -22,7 +22,6 @@ import json
 import os
 import platform
 import statistics
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -34,6 +33,7 @@ from stable_baselines3 import DQN as SB3DQN
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from benchmarks.buffer_ops import time_adds, transitions
+from benchmarks.train_step import interleaved_walls
 from sb3_tedqn import DQN, TEDQN, PrioritizedReplayBuffer
 from sb3_tedqn.buffers import NextActionReplayBuffer
 from sb3_tedqn.compare.provenance import code_version, machine
@@ -67,14 +67,7 @@ def builders(env_id: str, prioritized: bool) -> dict[str, Callable[[], Any]]:
 
 
 def time_learn(made: dict[str, Callable[[], Any]], timesteps: int, rounds: int) -> dict[str, dict[str, Any]]:
-    walls: dict[str, list[float]] = {name: [] for name in made}
-    for r in range(rounds):
-        for name in list(made) if r % 2 == 0 else list(reversed(made)):
-            model = made[name]()
-            start = time.perf_counter()
-            model.learn(timesteps)
-            walls[name].append(time.perf_counter() - start)
-            print(f"  round {r + 1} {name}: {walls[name][-1]:.2f} s", flush=True)
+    walls = interleaved_walls(made, timesteps, rounds, verbose=True)
     base = walls["sb3_dqn"]
     return {
         name: {

@@ -24,6 +24,7 @@ import os
 import platform
 import statistics
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -125,6 +126,22 @@ def time_train_steps(variants: dict[str, Any], rounds: int, steps: int) -> dict[
     }
 
 
+def interleaved_walls(
+    builders: dict[str, Callable[[], Any]], timesteps: int, rounds: int, verbose: bool = False
+) -> dict[str, list[float]]:
+    """Each variant's ``learn(timesteps)`` wall times over ``rounds``, the order of the variants alternating."""
+    walls: dict[str, list[float]] = {name: [] for name in builders}
+    for r in range(rounds):
+        for name in list(builders) if r % 2 == 0 else list(reversed(builders)):
+            model = builders[name]()
+            start = time.perf_counter()
+            model.learn(timesteps)
+            walls[name].append(time.perf_counter() - start)
+            if verbose:
+                print(f"  round {r + 1} {name}: {walls[name][-1]:.2f} s", flush=True)
+    return walls
+
+
 def time_learn(
     ks: list[int], timesteps: int, rounds: int, device: str = "cpu", compiled_ks: list[int] = (), **overrides: Any
 ) -> dict[str, dict[str, float]]:
@@ -137,13 +154,7 @@ def time_learn(
         builders[f"tedqn_k{k}_compiled"] = lambda k=k: TEDQN(
             "MlpPolicy", "CartPole-v1", n_targets=k, target_mix=MIX, compile_train_step=True, seed=0, **hyper
         )
-    walls: dict[str, list[float]] = {name: [] for name in builders}
-    for r in range(rounds):
-        for name in list(builders) if r % 2 == 0 else list(reversed(builders)):
-            model = builders[name]()
-            start = time.perf_counter()
-            model.learn(timesteps)
-            walls[name].append(time.perf_counter() - start)
+    walls = interleaved_walls(builders, timesteps, rounds)
     base = walls["sb3_dqn"]
     return {
         n: {
