@@ -70,3 +70,14 @@ def check_bool(name: str, value: Any) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"`{name}` must be a bool, got {value!r}")
     return bool(value)
+
+
+def check_fixed_arguments(model: Any) -> None:
+    """The arguments that a baseline class fixes (``_fixed_arguments``) have its values: a file saved by another
+    class of the package does not load into it."""
+    for name, value in model._fixed_arguments.items():
+        if getattr(model, name) != value:
+            raise ValueError(
+                f"{type(model).__name__} fixes {name}={value!r}, but this model has {name}={getattr(model, name)!r}: "
+                "it was saved by another sb3_tedqn class; load it with that class (or with TEDQN)."
+            )

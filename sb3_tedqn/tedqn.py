@@ -20,6 +20,7 @@ from sb3_tedqn.arguments import (
     UnsupportedSpaceError,
     check_bool,
     check_compile_train_step,
+    check_fixed_arguments,
     check_n_targets,
     check_target_decay,
     check_target_mix,
@@ -35,6 +36,10 @@ from sb3_tedqn.targets import NEEDS_NEXT_ACTION, NEEDS_ONLINE_NEXT, blended_targ
 
 #: the target of DQN, which a TEDQN with ``engage`` trains on until it engages
 _DQN_MIX = {"dqn": 1.0}
+#: attributes rebuilt by ``_setup_model`` (or by each step), not saved
+_NOT_SAVED = ("target_decay_schedule", "_mode_dependent", "_last_step", "_one", "_compiled_step", "_need_online_next",
+              "_need_next_actions", "_prioritized", "_gradient_step", "_clip_policy", "_clip_parameters", "_ensemble_on",
+              "_mix")  # fmt: skip
 
 
 SelfTEDQN = TypeVar("SelfTEDQN", bound="TEDQN")
@@ -168,16 +173,8 @@ class TEDQN(ResumableMixin, RolloutMixin):
         """Whether an estimator of the mix needs a_{t+1} from the replay buffer."""
         return any(name in NEEDS_NEXT_ACTION for name in self.target_mix)
 
-    def _check_fixed_arguments(self) -> None:
-        for name, value in self._fixed_arguments.items():
-            if getattr(self, name) != value:
-                raise ValueError(
-                    f"{type(self).__name__} fixes {name}={value!r}, but this model has {name}={getattr(self, name)!r}: "
-                    "it was saved by another sb3_tedqn class; load it with that class (or with TEDQN)."
-                )
-
     def _setup_model(self) -> None:
-        self._check_fixed_arguments()
+        check_fixed_arguments(self)
         # SB3's own DQN policies (given by name of class, or found in a file saved by stable_baselines3.DQN)
         self.policy_class = SB3_POLICIES.get(self.policy_class, self.policy_class)  # type: ignore[arg-type]
         if isinstance(self.policy_class, type) and not issubclass(self.policy_class, TEDQNPolicy):
@@ -398,19 +395,4 @@ class TEDQN(ResumableMixin, RolloutMixin):
         super().set_parameters(params, exact_match=exact_match, device=device)
 
     def _excluded_save_params(self) -> list[str]:
-        return [
-            *super()._excluded_save_params(),
-            "target_decay_schedule",
-            "_mode_dependent",
-            "_last_step",
-            "_one",
-            "_compiled_step",
-            "_need_online_next",
-            "_need_next_actions",
-            "_prioritized",
-            "_gradient_step",
-            "_clip_policy",
-            "_clip_parameters",
-            "_ensemble_on",
-            "_mix",
-        ]
+        return [*super()._excluded_save_params(), *_NOT_SAVED]
