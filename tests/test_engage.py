@@ -209,3 +209,20 @@ def test_a_grid_run_records_whether_and_when_it_engaged(tmp_path, monkeypatch):
     assert _engage_record(tmp_path / "engaged.zip") == {"engaged": True, "engaged_at": 300, "reason": "score_drop"}
     assert _engage_record(tmp_path / "plain.zip") is None
     assert _engage_record(tmp_path / "missing.zip") is None
+
+
+def test_the_report_counts_the_seeds_that_engaged():
+    from sb3_tedqn.compare.report import engage_summary
+
+    record = {"engaged": True, "engaged_at": 0, "reason": "q_bound"}
+    runs = {
+        "dqn": [{}, {}],
+        "tedqn@engage=either": [
+            {"engage": {**record, "engaged_at": 3_000}},
+            {"engage": {**record, "engaged_at": 9_000, "reason": "score_drop"}},
+            {"engage": {"engaged": False, "engaged_at": None, "reason": None}},
+        ],
+    }
+    assert engage_summary(runs) == {
+        "tedqn@engage=either": {"engaged": 2, "seeds": 3, "steps": [3_000, 9_000], "reasons": {"q_bound": 1, "score_drop": 1}}
+    }

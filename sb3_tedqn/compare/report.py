@@ -10,9 +10,11 @@ Learning speed, beside the final score: the **area** under the evaluation curve 
 a run's evaluations, each standing for the ``eval_freq`` steps before it), with its IQM and P(TEDQN > it) as for
 the final score, and the first step at the threshold with its median and range over the seeds that reach it.
 Figures: learning curves (mean, min–max band) and held-out predicted Q next to the actual discounted return.
+For runs of ``TEDQN(engage=...)``: how many seeds engaged the ensemble, at which steps, and by which check.
 """
 
 import json
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +44,8 @@ def load_run(folder: Path) -> dict[str, Any] | None:
         run["episode_ends"] = np.asarray(saved["episode_ends"])
     if "q" in saved:
         run["q"] = {key: np.asarray(value) for key, value in saved["q"].items()}
+    if "engage" in saved:
+        run["engage"] = saved["engage"]
     return run
 
 
@@ -134,6 +138,23 @@ def q_summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
 MEASURES = {"final": ("finals", ""), "area": ("areas", "_area")}
 
 
+def engage_summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """For the labels whose runs have an ``engage`` rule: how many seeds engaged the ensemble, at which steps, and
+    which check engaged it."""
+    summary = {}
+    for algo, seeds in runs.items():
+        records = [run["engage"] for run in seeds if "engage" in run]
+        if records:
+            engaged = [r for r in records if r["engaged"]]
+            summary[algo] = {
+                "engaged": len(engaged),
+                "seeds": len(records),
+                "steps": [r["engaged_at"] for r in engaged],
+                "reasons": dict(Counter(r["reason"] for r in engaged)),
+            }
+    return summary
+
+
 def _scores(table: dict[str, Any], measure: str) -> dict[str, np.ndarray]:
     key = MEASURES[measure][0]
     return {algo: np.asarray(row[key], dtype=float).reshape(-1, 1) for algo, row in table.items()}
@@ -191,7 +212,13 @@ def _fmt(stat: dict[str, float] | None, digits: int = 1) -> str:
 
 
 def render_markdown(
-    env: str, grid: dict[str, Any], table: dict[str, Any], intervals: dict[str, Any], figures: list[str], q: dict[str, Any]
+    env: str,
+    grid: dict[str, Any],
+    table: dict[str, Any],
+    intervals: dict[str, Any],
+    figures: list[str],
+    q: dict[str, Any],
+    engaged: dict[str, Any] | None = None,
 ) -> str:
     threshold = next(iter(table.values()))["threshold"] if table else None
     lines = [f"# {env}: {', '.join(table)}", "",
@@ -237,6 +264,16 @@ def render_markdown(
             lines.append(f"| {algo} | {_median_range(held)} | {_median_range(gap)} | {_median_range(run_gap)} |")
         lines += ["", "Mean over the run: each seed's predicted − actual gap averaged over all its diagnostics "
                   "(one every q_eval_freq steps), then the median and range over seeds.", ""]  # fmt: skip
+    if engaged:
+        lines += ["Engagement (`engage=...`): the seeds whose rule engaged the ensemble, the step at which it did, and "
+                  "the check that engaged it:", "",
+                  "| algorithm | engaged | step: median [min, max] | by |", "|---|---|---|---|"]  # fmt: skip
+        for algo, row in engaged.items():
+            at = np.asarray(row["steps"])
+            steps = f"{np.median(at):,.0f} [{at.min():,}, {at.max():,}]" if len(at) else "—"
+            reasons = ", ".join(f"{name} {count}" for name, count in sorted(row["reasons"].items())) or "—"
+            lines.append(f"| {algo} | {row['engaged']}/{row['seeds']} | {steps} | {reasons} |")
+        lines.append("")
     lines += [f"![{Path(f).stem}]({Path(f).name})" for f in figures]
     return "\n".join(lines) + "\n"
 
@@ -340,11 +377,13 @@ def make_report(out: str | Path, reps: int = 2000, first_seeds: int | None = Non
     table = summarise(env, runs)
     intervals = interval_estimates(table, reps=reps)
     figures = plot(env, runs, out) if first_seeds is None else []
-    q = q_summary(runs)
+    q, engaged = q_summary(runs), engage_summary(runs)
     name = "report" if first_seeds is None else f"report_first{first_seeds}"
-    (out / f"{name}.md").write_text(render_markdown(env, grid, table, intervals, figures, q))
+    (out / f"{name}.md").write_text(render_markdown(env, grid, table, intervals, figures, q, engaged))
     report = {"env": env, "grid": grid, "table": table, "intervals": intervals, "q_values": q,
               "figures": [Path(f).name for f in figures]}  # fmt: skip
+    if engaged:
+        report["engage"] = engaged
     (out / f"{name}.json").write_text(json.dumps(report, indent=2))
     print_table(table)
     print(f"\nreport: {out / f'{name}.md'}")
