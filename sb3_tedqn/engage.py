@@ -19,6 +19,9 @@ The checks run at each target update once learning has started, and read only wh
   (best − first ≥ |first| / 2, and > 0) and has since lost ``DROP`` of that gain (mean < best − DROP × gain).
   A check with no new finished episode since the last one is not counted.
 - ``"either"``: both checks; the first to engage engages.
+- ``"q_near_bound"``: the ``q_bound`` signal, over the line already when it passes ``NEAR`` × the bound, where
+  the bound is positive (a task with positive rewards). On tasks whose rewards are all ≤ 0 the bound is 0 and the
+  rule never engages. It engages before the values pass what the rewards allow, where ``q_bound`` engages after.
 
 A rule engages after ``PATIENCE`` consecutive checks over the line, so one spike does not switch it. Its state
 (``model.engage_state``, plain numbers) is saved with the model and in checkpoints, so a resumed run switches at
@@ -30,13 +33,15 @@ from typing import Any
 
 import numpy as np
 
-RULES = ("q_bound", "score_drop", "either")
+RULES = ("q_bound", "score_drop", "either", "q_near_bound")
 #: consecutive checks over the line before the ensemble engages
 PATIENCE = 3
 #: finished training episodes in each mean return (``score_drop``)
 WINDOW = 20
 #: the share of the gain lost that counts as falling back (``score_drop``)
 DROP = 0.5
+#: the share of a positive bound that the values must pass (``q_near_bound``)
+NEAR = 0.9
 
 
 def check_engage(value: Any) -> str | None:
@@ -62,9 +67,9 @@ def new_state() -> dict[str, Any]:
     }
 
 
-def value_over_bound(model: Any, state: dict[str, Any]) -> bool | None:
+def value_over_bound(model: Any, state: dict[str, Any], near: bool = False) -> bool | None:
     """The ``q_bound`` check: whether the last batch's largest target value passes what the rewards allow (None
-    when no gradient step has run since the last check)."""
+    when no gradient step has run since the last check); with ``near``, the ``q_near_bound`` check."""
     member_q = model._engage_batch
     if member_q is None:
         return None
@@ -75,6 +80,8 @@ def value_over_bound(model: Any, state: dict[str, Any]) -> bool | None:
         rewards = model._vec_normalize_env.normalize_reward(rewards)
     bound = max(float(rewards.max()), 0.0) / (1.0 - model.gamma)
     state["q_signal"], state["q_bound"] = float(member_q.max()), bound
+    if near:
+        return bound > 0 and state["q_signal"] > NEAR * bound
     return state["q_signal"] > bound + float(np.abs(rewards).max())
 
 
@@ -107,6 +114,8 @@ def check(model: Any) -> bool:
     reason = None
     if rule in ("q_bound", "either") and _counted(state, "q_streak", value_over_bound(model, state)):
         reason = "q_bound"
+    if rule == "q_near_bound" and _counted(state, "q_streak", value_over_bound(model, state, near=True)):
+        reason = "q_near_bound"
     if rule in ("score_drop", "either") and _counted(state, "score_streak", score_fell_back(model, state)):
         reason = reason or "score_drop"
     if reason is None:

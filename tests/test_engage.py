@@ -33,7 +33,9 @@ def engage_pair(rule: str, n_envs: int, steps: int = 2_400):
     return reference, seen_reference, model, seen
 
 
-@pytest.mark.parametrize(("rule", "n_envs"), [("q_bound", 1), ("score_drop", 1), ("either", 1), ("either", 4)])
+@pytest.mark.parametrize(
+    ("rule", "n_envs"), [("q_bound", 1), ("score_drop", 1), ("either", 1), ("either", 4), ("q_near_bound", 1)]
+)
 def test_a_rule_that_never_engages_trains_as_sb3_dqn_bit_for_bit(rule, n_envs):
     """Parameters, optimizer state, replay buffer, callback locals and evaluations equal SB3's DQN's, although the
     model holds K = 3 snapshots, the blend and the next-action buffer it would switch to."""
@@ -41,7 +43,7 @@ def test_a_rule_that_never_engages_trains_as_sb3_dqn_bit_for_bit(rule, n_envs):
     model = run[2]
     assert model.n_targets == 3 and set(model.target_mix) == {"dqn", "sarsa", "ddqn"}
     assert not model.engage_state["engaged"]
-    if rule in ("q_bound", "either"):
+    if rule in ("q_bound", "either", "q_near_bound"):
         assert model.engage_state["q_signal"] is not None  # its checks ran
     if rule in ("score_drop", "either"):
         assert model.engage_state["episodes_checked"] > 0
@@ -88,6 +90,22 @@ def test_the_value_check_is_the_bound_from_the_buffers_rewards(rewards, largest_
     assert state["q_bound"] == pytest.approx(bound) and state["q_signal"] == pytest.approx(largest_q)
     assert model._engage_batch is None  # read once
     assert engage.value_over_bound(model, state) is None  # no gradient step since: not a check
+
+
+@pytest.mark.parametrize(
+    ("rewards", "largest_q", "over"),
+    [
+        ([1.0, 1.0, 0.0], 90.5, True),  # bound 100: over 0.9 x 100
+        ([1.0, 1.0, 0.0], 89.5, False),
+        ([-1.0, -1.0, 0.0], 5.0, False),  # bound 0: never
+        ([-1.0, -1.0, -1.0], 5.0, False),
+    ],
+)
+def test_the_near_bound_check_is_a_share_of_a_positive_bound(rewards, largest_q, over):
+    state = engage.new_state()
+    model = _model(rewards, th.tensor([[[0.0, largest_q], [-3.0, -2.0]]]))
+    assert engage.value_over_bound(model, state, near=True) is over
+    assert state["q_bound"] == pytest.approx(max(max(rewards), 0.0) / (1 - 0.99))
 
 
 def test_the_score_check_reads_the_last_window_of_training_returns():
