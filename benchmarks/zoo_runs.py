@@ -4,10 +4,12 @@ Whole runs of the package's zoo entries, eager and with ``compile_train_step=Tru
     python benchmarks/zoo_runs.py                                  # CartPole-v1, Acrobot-v1, LunarLander-v3, 1 round
     python benchmarks/zoo_runs.py --envs CartPole-v1 --rounds 3
     python benchmarks/zoo_runs.py --timesteps 5000 --envs CartPole-v1   # a smoke run
+    python benchmarks/zoo_runs.py --envs CartPole-v1 --dqn --k 3 --no-compiled --rounds 3   # the lean path's effect
 
 Every run is a new Python process (as a user's run is: the compilation is paid in each process) doing
 ``learn(n_timesteps)`` with the env's entry of ``hyperparams/tedqn.yml`` (its full budget unless
-``--timesteps``), single-threaded torch. Variants: ``sb3_dqn`` (``stable_baselines3.DQN``), ``tedqn_k<K>``
+``--timesteps``), single-threaded torch. Variants: ``sb3_dqn`` (``stable_baselines3.DQN``), with ``--dqn``
+``dqn`` (``sb3_tedqn.DQN``, K = 1), ``tedqn_k<K>``
 (TEDQN, K snapshots, the default blend, eager) and ``tedqn_k<K>_compiled`` (the same with
 ``compile_train_step=True``; its wall time includes the compilation). The inductor cache is the one torch uses
 by default (``TORCHINDUCTOR_CACHE_DIR``); ``--cold`` empties a private cache before every compiled run, so that
@@ -28,13 +30,15 @@ import sys
 import tempfile
 from typing import Any
 
+from sb3_tedqn.compare.provenance import code_version, machine
+
 CHILD = r"""
 import json, sys, time
 import torch as th
 import yaml
 th.set_num_threads(1)
 from stable_baselines3 import DQN as SB3DQN
-from sb3_tedqn import TEDQN
+from sb3_tedqn import DQN, TEDQN
 from sb3_tedqn.zoo import hyperparams_file
 
 env_id, variant, k, timesteps = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
@@ -46,6 +50,8 @@ entry["policy_kwargs"] = eval(entry["policy_kwargs"])  # the package's own file
 ensemble = {name: entry.pop(name) for name in ("n_targets", "target_decay", "target_mix")}
 if variant == "sb3_dqn":
     model = SB3DQN(policy, env_id, seed=0, **entry)
+elif variant == "dqn":
+    model = DQN(policy, env_id, seed=0, **entry)
 else:
     ensemble["n_targets"] = k
     model = TEDQN(policy, env_id, seed=0, compile_train_step=variant.endswith("_compiled"), **ensemble, **entry)
@@ -83,13 +89,17 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=0, help="default: each entry's n_timesteps")
     parser.add_argument("--no-eager", action="store_true", help="leave out the eager TEDQN variant")
     parser.add_argument("--cold", action="store_true", help="a cold compilation in every compiled run")
+    parser.add_argument("--no-compiled", action="store_true", help="leave out the compiled TEDQN variant")
+    parser.add_argument("--dqn", action="store_true", help="add sb3_tedqn.DQN (K = 1, bit for bit SB3's DQN)")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "zoo_runs.json"))
     args = parser.parse_args()
-    variants = ["sb3_dqn"] + ([] if args.no_eager else [f"tedqn_k{args.k}"]) + [f"tedqn_k{args.k}_compiled"]
+    variants = ["sb3_dqn", *(["dqn"] if args.dqn else []), *([] if args.no_eager else [f"tedqn_k{args.k}"]),
+                *([] if args.no_compiled else [f"tedqn_k{args.k}_compiled"])]  # fmt: skip
     cold_dir = tempfile.mkdtemp(prefix="inductor-cold-") if args.cold else None
     result: dict[str, Any] = {
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
-        "args": vars(args), "runs": {},
+        "machine": {**machine(), "platform": platform.platform(), "cpus": os.cpu_count(),
+                    "python": platform.python_version()},
+        "code": code_version(), "args": vars(args), "runs": {},
     }  # fmt: skip
     try:
         for env_id in args.envs:
