@@ -52,18 +52,33 @@ def rows(results: Path = RESULTS) -> list[str]:
             v = step[net][name]
             out.append(_row(f"one gradient step, {label}, batch 64", variant, base, f"{v['us_per_step']:.0f} µs",
                             v["ratio_to_sb3_dqn"], "train_step.json"))  # fmt: skip
-    for source in ("zoo_runs_acrobot_lunarlander.json",):
+    for source in ZOO_SOURCES:
         for env_id, run in _load(results, source)["runs"].items():
             variants = run["variants"]
-            base = f"{variants['sb3_dqn']['wall_s']:.0f} s"
-            for name, variant in (("tedqn_k6", "TEDQN (K = 6), eager"), ("tedqn_k6_compiled", "TEDQN (K = 6), compiled")):
-                v = variants[name]
-                out.append(_row(f"{env_id}, package entry, full budget ({run['timesteps']:,} steps)", variant, base,
-                                f"{v['wall_s']:.0f} s", v["ratio_to_sb3_dqn"], source))  # fmt: skip
+            base = _seconds(variants["sb3_dqn"]["wall_s"])
+            for name, v in variants.items():
+                if name == "sb3_dqn":
+                    continue
+                out.append(_row(f"{env_id}, package entry, full budget ({run['timesteps']:,} steps)", _variant_label(name),
+                                base, _seconds(v["wall_s"]), v["ratio_to_sb3_dqn"], source))  # fmt: skip
     return out
 
 
-SOURCES = ("learn_ratio.json", "train_step.json", "zoo_runs_acrobot_lunarlander.json")
+#: whole runs at the entries' full budgets, newest first
+ZOO_SOURCES = ("zoo_runs_cartpole.json", "zoo_runs_acrobot.json", "zoo_runs_acrobot_lunarlander.json")
+SOURCES = ("learn_ratio.json", "train_step.json", *ZOO_SOURCES)
+
+
+def _seconds(wall: float) -> str:
+    return f"{wall:.1f} s" if wall < 100 else f"{wall:.0f} s"
+
+
+def _variant_label(name: str) -> str:
+    """``dqn``, ``tedqn_k3``, ``tedqn_k6_compiled`` -> the table's words."""
+    if name == "dqn":
+        return "`sb3_tedqn.DQN` (K = 1)"
+    k = name.split("_")[1].removeprefix("k")
+    return f"TEDQN (K = {k}), " + ("compiled" if name.endswith("_compiled") else "eager")
 
 
 def provenance(results: Path = RESULTS) -> list[str]:
