@@ -65,7 +65,7 @@ def rows(results: Path = RESULTS) -> list[str]:
 
 
 #: whole runs at the entries' full budgets, newest first
-ZOO_SOURCES = ("zoo_runs_cartpole.json", "zoo_runs_acrobot.json", "zoo_runs_acrobot_lunarlander.json")
+ZOO_SOURCES = ("zoo_runs_cartpole.json", "zoo_runs_acrobot.json", "zoo_runs_lunarlander_mountaincar.json")
 SOURCES = ("learn_ratio.json", "train_step.json", *ZOO_SOURCES)
 
 
