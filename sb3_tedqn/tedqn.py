@@ -72,9 +72,9 @@ class TEDQN(ResumableMixin, RolloutMixin):
         anyway (the loss, read for the log, and the norm returned by gradient clipping).
     :param engage: off by default (``None``: the ensemble and the blend from the first step). ``"q_bound"``,
         ``"score_drop"``, ``"either"`` or ``"q_near_bound"`` train as DQN (the target network and the max
-        estimator, bit for bit ``stable_baselines3.DQN``) until the run itself shows the need, then switch on the ensemble and the blend
-        set by the other arguments for the rest of the run: when the values pass what the rewards allow, when
-        the training score falls back after it was learned, or at the first of the two (see
+        estimator, bit for bit ``stable_baselines3.DQN``) until the run itself shows the need, then switch on the
+        ensemble and the blend set by the other arguments for the rest of the run: when the values pass (or near)
+        what the rewards allow, or when the training score falls back after it was learned (see
         :mod:`sb3_tedqn.engage`).
     """
 
