@@ -214,12 +214,11 @@ def test_save_and_load_keep_the_rules_state(tmp_path, monkeypatch):
     assert loaded._ensemble_on and loaded._mix == loaded.target_mix
 
 
-def test_a_grid_run_records_whether_and_when_it_engaged(tmp_path, monkeypatch):
+def test_a_grid_run_records_whether_and_when_it_engaged(tmp_path):
     """``result.json`` of a grid run gets the engagement read from the final model's saved data; a model without a
     rule gets none."""
     from sb3_tedqn.compare.grid import _engage_record
 
-    monkeypatch.setattr(engage, "PATIENCE", 0)
     model = TEDQN("MlpPolicy", "CartPole-v1", engage="score_drop", **dict(KWARGS, learning_starts=100))
     model.engage_state.update(engaged=True, engaged_at=300, reason="score_drop")  # as a run that engaged leaves it
     model.save(tmp_path / "engaged.zip")
