@@ -9,6 +9,7 @@ import sb3_tedqn
 
 project = "sb3-tedqn"
 author = "the sb3-tedqn authors"
+copyright = f"2026, {author}"  # the footer, as in LICENSE
 release = version = sb3_tedqn.__version__
 extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.mathjax", "sphinx.ext.viewcode"]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
