@@ -4,7 +4,7 @@ replaced by the subclass that also records next actions where the estimator mix 
 variant of ``PrioritizedReplayBuffer`` for Dict observations or n-step returns.
 """
 
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer, ReplayBuffer
@@ -26,8 +26,21 @@ from sb3_tedqn.prioritized import (
     PrioritizedReplayBuffer,
 )
 
-if TYPE_CHECKING:
-    from sb3_tedqn.tedqn import TEDQN
+
+
+class BufferOwner(Protocol):
+    """What the choice reads and sets on a model (a ``TEDQN``; named by its attributes, so that this module does
+    not import the algorithm that imports it)."""
+
+    replay_buffer_class: Any
+    replay_buffer_kwargs: dict[str, Any]
+    observation_space: spaces.Space
+    n_steps: int
+    gamma: float
+
+    @property
+    def needs_next_actions(self) -> bool: ...
+
 
 #: SB3's replay buffers -> the subclass of each that also records the next actions (for the sarsa estimator)
 NEXT_ACTION_BUFFERS: dict[type[ReplayBuffer], type[ReplayBuffer]] = {
@@ -38,7 +51,7 @@ NEXT_ACTION_BUFFERS: dict[type[ReplayBuffer], type[ReplayBuffer]] = {
 }
 
 
-def choose_replay_buffer(model: "TEDQN") -> bool:
+def choose_replay_buffer(model: BufferOwner) -> bool:
     """
     Set ``model.replay_buffer_class`` (and its kwargs) before SB3 builds the buffer. With sarsa in the mix, the
     buffer that records next actions: SB3's choice replaced by its next-action subclass. Returns whether n-step
@@ -81,7 +94,7 @@ def choose_replay_buffer(model: "TEDQN") -> bool:
     return n_step_setup or (issubclass(chosen, NStepNextActionReplayBuffer) and "n_steps" in model.replay_buffer_kwargs)
 
 
-def _choose_prioritized_buffer(model: "TEDQN") -> bool:
+def _choose_prioritized_buffer(model: BufferOwner) -> bool:
     """``PrioritizedReplayBuffer``: its variant for Dict observations or n-step returns (see ``choose_replay_buffer``)."""
     dict_obs = isinstance(model.observation_space, spaces.Dict)
     if dict_obs and model.n_steps > 1:
