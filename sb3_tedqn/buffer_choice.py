@@ -27,7 +27,6 @@ from sb3_tedqn.prioritized import (
 )
 
 
-
 class BufferOwner(Protocol):
     """What the choice reads and sets on a model (a ``TEDQN``; named by its attributes, so that this module does
     not import the algorithm that imports it)."""
