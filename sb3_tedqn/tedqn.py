@@ -29,6 +29,7 @@ from sb3_tedqn.buffer_choice import choose_replay_buffer
 from sb3_tedqn.checkpoint.methods import ResumableMixin
 from sb3_tedqn.diagnostics import record_train_diagnostics
 from sb3_tedqn.finite import NonFiniteError
+from sb3_tedqn.member_copies import warn_if_members_are_copies
 from sb3_tedqn.policies import SB3_POLICIES, CnnPolicy, MlpPolicy, MultiInputPolicy, TEDQNPolicy, has_mode_dependent_module
 from sb3_tedqn.prioritized import _PrioritizedMixin
 from sb3_tedqn.rollout import RolloutMixin
@@ -194,6 +195,7 @@ class TEDQN(ResumableMixin, RolloutMixin):
                 super()._setup_model()
         finally:
             self.policy_kwargs = user_policy_kwargs
+        warn_if_members_are_copies(self)
         self.target_decay_schedule = FloatSchedule(self.target_decay)
         self._mode_dependent = has_mode_dependent_module(self.q_net)
         self._last_step: tuple[Any, ...] | None = None
