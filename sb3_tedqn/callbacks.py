@@ -10,6 +10,11 @@ Every ``eval_freq`` calls it logs, with the online network:
   max_a Q(s_t, a) over the visited states and the mean of the discounted return actually obtained from them,
   G_t = Σ_k γ^k r_{t+k}; ``eval/overestimation`` is their difference (positive: the values are too high).
 
+Against the bound on true values, max(r_max, 0) / (1 − γ) (``value_bound``, or else from the largest reward the
+replay buffer holds, where the rewards take a few distinct values; see ``sb3_tedqn.diagnosis``), it also logs
+``eval/value_bound`` and ``eval/over_bound`` (1 when the held-out max Q is above the bound, else 0), and warns once,
+naming the step and what to try, when the held-out max Q first passes it.
+
 With ``log_path`` the series are also saved to ``<log_path>/q_diagnostic.npz`` (timesteps, heldout_q,
 predicted_q, discounted_return), which ``sb3-tedqn report`` reads. From an RL Zoo YAML entry::
 
@@ -19,12 +24,19 @@ predicted_q, discounted_return), which ``sb3-tedqn report`` reads. From an RL Zo
 """
 
 import os
+import warnings
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_tedqn import diagnosis
+
+
+class ValuesOverBoundWarning(UserWarning):
+    """The held-out max Q passed the bound on true values: the run's values are diverging."""
 
 
 class QDiagnosticCallback(BaseCallback):
@@ -35,6 +47,9 @@ class QDiagnosticCallback(BaseCallback):
     :param heldout_seed: seed of the env copy and of the random policy that collect the held-out set
     :param env_id: the env to copy (default: the training env's id)
     :param log_path: folder for ``q_diagnostic.npz`` (none: not saved)
+    :param value_bound: the bound on true values, r_max / (1 - gamma) (none: from the largest reward in the replay
+        buffer, where the rewards take a few distinct values; a shaped reward then gives no bound)
+    :param warn: warn once when the held-out max Q passes the bound
     """
 
     def __init__(
@@ -45,6 +60,8 @@ class QDiagnosticCallback(BaseCallback):
         heldout_seed: int = 12_345,
         env_id: str | None = None,
         log_path: str | None = None,
+        value_bound: float | None = None,
+        warn: bool = True,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -54,6 +71,9 @@ class QDiagnosticCallback(BaseCallback):
         self.heldout_seed = heldout_seed
         self.env_id = env_id
         self.log_path = log_path
+        self.value_bound = value_bound
+        self.warn = warn
+        self.warned_at: int | None = None  # the step of the warning, once given
         self.heldout_states: np.ndarray | None = None
         self.history: dict[str, list[float]] = {"timesteps": [], "heldout_q": [], "predicted_q": [], "discounted_return": []}
         self._eval_env: gym.Env | None = None
@@ -118,11 +138,47 @@ class QDiagnosticCallback(BaseCallback):
                 self.history[key].append(value)
                 self.logger.record(f"eval/{key}", value)
             self.logger.record("eval/overestimation", result["predicted_q"] - result["discounted_return"])
+            self._check_bound(result["heldout_q"])
             if self.log_path is not None:
                 os.makedirs(self.log_path, exist_ok=True)
                 arrays: dict[str, Any] = {key: np.array(values) for key, values in self.history.items()}
                 np.savez(os.path.join(self.log_path, "q_diagnostic.npz"), **arrays)
         return True
+
+    def bound(self) -> diagnosis.Bound | None:
+        """The bound on true values: given, or from the largest reward the replay buffer holds (None: no useful one)."""
+        gamma = float(getattr(self.model, "gamma", 0.99))
+        if self.value_bound is not None:
+            return diagnosis.Bound(float(self.value_bound), float(self.value_bound) * (1 - gamma), "value_bound")
+        buffer = getattr(self.model, "replay_buffer", None)
+        rewards = getattr(buffer, "rewards", None)
+        if rewards is None:
+            return None
+        held = buffer.buffer_size if buffer.full else buffer.pos  # type: ignore[union-attr]
+        return diagnosis.bound_from_rewards(rewards[:held], gamma)
+
+    def _check_bound(self, heldout_q: float) -> None:
+        bound = self.bound()
+        if bound is None:
+            return
+        over = diagnosis.over_bound(heldout_q, bound)
+        self.logger.record("eval/value_bound", bound.value)
+        self.logger.record("eval/over_bound", int(over))
+        if over and self.warn and self.warned_at is None:
+            self.warned_at = self.num_timesteps
+            env_id = self.env_id or self.training_env.get_attr("spec", indices=[0])[0].id
+            if getattr(self.model, "n_targets", 1) > 1:  # an ensemble already: the guide's last row
+                what = "The ensemble did not hold them: slow the target updates (a larger target_update_interval)."
+            else:
+                advice = diagnosis.ADVICE["over_bound"]
+                what = f"{advice.sentence} Next: {advice.command(env_id)}"
+            warnings.warn(
+                f"At step {self.num_timesteps} the held-out max Q ({heldout_q:.1f}) passed the bound on true values "
+                f"{bound.value:.1f} = max(r_max, 0) / (1 - gamma), r_max {bound.r_max:g} ({bound.source}): the values "
+                f"are diverging. {what}",
+                ValuesOverBoundWarning,
+                stacklevel=2,
+            )
 
     def _on_training_end(self) -> None:
         if self._eval_env is not None:

@@ -1,0 +1,121 @@
+"""
+``QDiagnosticCallback`` against the bound on true values: ``eval/over_bound`` beside ``eval/heldout_q``, and one
+warning, naming the step and what to try, when the held-out max Q passes the bound.
+"""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+from stable_baselines3 import DQN as SB3DQN
+from stable_baselines3.common.logger import configure
+
+from sb3_tedqn import TEDQN
+from sb3_tedqn.callbacks import QDiagnosticCallback, ValuesOverBoundWarning
+from sb3_tedqn.cli import main
+
+
+def run(tmp_path, algo=SB3DQN, env="CartPole-v1", steps=900, **callback_kwargs):
+    """A short run with the callback; what it recorded under eval/, and the warnings it gave."""
+    callback = QDiagnosticCallback(eval_freq=300, n_heldout_states=64, n_eval_episodes=1, **callback_kwargs)
+    model = algo("MlpPolicy", env, learning_starts=100, target_update_interval=50, seed=0, buffer_size=2_000)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    records: dict[str, list[float]] = {}
+    record = model.logger.record
+
+    def recorded(key, value, exclude=None):
+        if key.startswith("eval/"):
+            records.setdefault(key, []).append(value)
+        record(key, value, exclude)
+
+    model.logger.record = recorded
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.learn(steps, callback=callback)
+    return callback, records, [w for w in caught if issubclass(w.category, ValuesOverBoundWarning)]
+
+
+def test_the_bound_comes_from_the_replay_buffer_rewards(tmp_path):
+    """CartPole-v1 pays 1 a step: bound 1 / (1 - gamma), computed here by hand for two discounts."""
+    for gamma in (0.99, 0.9):
+        callback = QDiagnosticCallback(eval_freq=300, n_heldout_states=8, n_eval_episodes=1)
+        model = SB3DQN("MlpPolicy", "CartPole-v1", learning_starts=100, gamma=gamma, buffer_size=2_000)
+        model.learn(350, callback=callback)
+        bound = callback.bound()
+        assert bound is not None and abs(bound.value - 1 / (1 - gamma)) < 1e-9 and bound.r_max == 1.0
+
+
+def test_a_shaped_reward_gives_no_bound():
+    class Shaped(gym.RewardWrapper):
+        def reward(self, reward):
+            return float(reward) + float(self.unwrapped.state[0])  # many distinct values
+
+    callback = QDiagnosticCallback(eval_freq=300, n_heldout_states=8, n_eval_episodes=1, env_id="CartPole-v1")
+    model = SB3DQN("MlpPolicy", Shaped(gym.make("CartPole-v1")), learning_starts=100, buffer_size=2_000)
+    model.learn(350, callback=callback)
+    assert callback.bound() is None
+
+
+def test_over_bound_is_logged_and_warned_once(tmp_path):
+    # the same run twice (same seed: the callback does not change the training), first with a bound no value
+    # reaches, then with one between its first and last held-out values
+    _, quiet, none = run(tmp_path / "quiet", value_bound=1e9)
+    assert none == [] and quiet["eval/over_bound"] == [0, 0, 0]  # the control: never over, never warned
+    first, last = quiet["eval/heldout_q"][0], quiet["eval/heldout_q"][-1]
+    assert first != last
+    bound = (first + last) / 2
+    callback, records, warned = run(tmp_path, value_bound=bound)
+    assert records["eval/heldout_q"] == quiet["eval/heldout_q"]
+    over = records["eval/over_bound"]
+    assert over == [int(q > bound) for q in records["eval/heldout_q"]]  # the rule, recomputed from the logged values
+    assert 0 in over and 1 in over
+    [warning] = warned  # once, however many evaluations are over
+    step = 300 * (over.index(1) + 1)
+    assert callback.warned_at == step
+    assert f"At step {step} " in str(warning.message) and f"bound on true values {bound:.1f}" in str(warning.message)
+    assert "sb3-tedqn train --algo tedqn --env CartPole-v1" in str(warning.message)  # a DQN run: TEDQN next
+    assert records["eval/value_bound"] == [bound] * 3
+
+
+def test_without_a_bound_nothing_is_logged_against_it(tmp_path):
+    class Shaped(gym.RewardWrapper):
+        def reward(self, reward):
+            return float(reward) + float(self.unwrapped.state[0])
+
+    _, records, warned = run(tmp_path, env=Shaped(gym.make("CartPole-v1")), env_id="CartPole-v1")
+    assert "eval/over_bound" not in records and len(records["eval/heldout_q"]) == 3 and warned == []
+
+
+def test_an_ensemble_over_the_bound_is_told_to_slow_its_target_updates(tmp_path):
+    _, _, [warning] = run(tmp_path, algo=TEDQN, value_bound=-1e9)
+    assert "larger target_update_interval" in str(warning.message)
+    assert "--algo tedqn" not in str(warning.message)
+
+
+def test_from_a_zoo_yaml_entry(tmp_path, capsys):
+    """The callback, with a bound (one every value passes), from an RL Zoo YAML entry: the run warns and logs
+    over_bound to tensorboard."""
+    entry = {
+        "n_timesteps": 600,
+        "policy": "MlpPolicy",
+        "learning_starts": 100,
+        "buffer_size": 2000,
+        "policy_kwargs": "dict(net_arch=[16])",
+        "callback": [{"sb3_tedqn.callbacks.QDiagnosticCallback": {"eval_freq": 300, "n_heldout_states": 16,
+                                                                   "n_eval_episodes": 1, "value_bound": -1000.0}}],
+    }  # fmt: skip
+    conf = tmp_path / "dqn.yml"
+    conf.write_text(yaml.safe_dump({"CartPole-v1": entry}))
+    with pytest.warns(ValuesOverBoundWarning, match="passed the bound on true values -1000.0"):
+        main(["train", "--algo", "dqn", "--env", "CartPole-v1", "-conf", str(conf), "-f", str(tmp_path / "logs"),
+              "--eval-freq", "-1", "-tb", str(tmp_path / "tb"), "--log-interval", "1"])  # fmt: skip
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    [events] = list((tmp_path / "tb").rglob("events.out.tfevents.*"))
+    accumulator = EventAccumulator(str(events.parent))
+    accumulator.Reload()
+    over = [scalar.value for scalar in accumulator.Scalars("eval/over_bound")]
+    assert over and set(over) <= {0.0, 1.0} and max(over) == 1.0
+    assert np.isfinite([s.value for s in accumulator.Scalars("eval/heldout_q")]).all()
