@@ -81,51 +81,17 @@ class QDiagnosticCallback(BaseCallback):
     def _init_callback(self) -> None:
         env_id = self.env_id or self.training_env.get_attr("spec", indices=[0])[0].id
         self._eval_env = gym.make(env_id)
-        states: list[Any] = []
-        obs, _ = self._eval_env.reset(seed=self.heldout_seed)
-        self._eval_env.action_space.seed(self.heldout_seed)
-        while len(states) < self.n_heldout_states:
-            states.append(obs)
-            obs, _, terminated, truncated, _ = self._eval_env.step(self._eval_env.action_space.sample())
-            if terminated or truncated:
-                obs, _ = self._eval_env.reset()
-        self.heldout_states = np.array(states)
+        self.heldout_states, _ = heldout_states(self._eval_env, self.n_heldout_states, self.heldout_seed)
         self._episode_seed = self.heldout_seed + 1
-
-    @th.no_grad()
-    def _max_q(self, observations: np.ndarray) -> np.ndarray:
-        policy = self.model.policy
-        obs_tensor, _ = policy.obs_to_tensor(observations)
-        training = policy.training
-        policy.set_training_mode(False)
-        q_values = policy.q_net(obs_tensor)  # type: ignore[operator]
-        policy.set_training_mode(training)
-        return q_values.max(dim=1)[0].cpu().numpy()
 
     def evaluate(self) -> dict[str, float]:
         """One evaluation: the held-out mean max-Q, and predicted vs actual discounted return on greedy episodes."""
         assert self.heldout_states is not None and self._eval_env is not None, "the callback was not initialised"
         gamma = float(getattr(self.model, "gamma", 0.99))
-        predicted, actual = [], []
-        for _ in range(self.n_eval_episodes):
-            obs, _ = self._eval_env.reset(seed=self._episode_seed)
-            self._episode_seed += 1
-            observations, rewards, done = [], [], False
-            while not done:
-                observations.append(obs)
-                action, _ = self.model.predict(obs, deterministic=True)
-                obs, reward, terminated, truncated, _ = self._eval_env.step(action)
-                rewards.append(float(reward))
-                done = terminated or truncated
-            returns = np.zeros(len(rewards))
-            running = 0.0
-            for t in reversed(range(len(rewards))):
-                running = rewards[t] + gamma * running
-                returns[t] = running
-            predicted.extend(self._max_q(np.array(observations)).tolist())
-            actual.extend(returns.tolist())
+        predicted, actual, _ = greedy_episodes(self.model, self._eval_env, self.n_eval_episodes, self._episode_seed, gamma)
+        self._episode_seed += self.n_eval_episodes
         return {
-            "heldout_q": float(self._max_q(self.heldout_states).mean()),
+            "heldout_q": float(max_q(self.model.policy, self.heldout_states).mean()),
             "predicted_q": float(np.mean(predicted)),
             "discounted_return": float(np.mean(actual)),
         }
@@ -188,3 +154,58 @@ class QDiagnosticCallback(BaseCallback):
         state = self.__dict__.copy()
         state["_eval_env"] = None
         return state
+
+
+def heldout_states(env: gym.Env, n_states: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n_states`` states visited by a uniformly random policy in ``env`` (reset with ``seed``, actions seeded with
+    it), and the rewards it received on the way."""
+    states: list[Any] = []
+    rewards: list[float] = []
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    while len(states) < n_states:
+        states.append(obs)
+        obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+        rewards.append(float(reward))
+        if terminated or truncated:
+            obs, _ = env.reset()
+    return np.array(states), np.array(rewards)
+
+
+@th.no_grad()
+def max_q(policy: Any, observations: np.ndarray) -> np.ndarray:
+    """max_a Q(s, a) of the policy's online network at each observation, in eval mode."""
+    obs_tensor, _ = policy.obs_to_tensor(observations)
+    training = policy.training
+    policy.set_training_mode(False)
+    q_values = policy.q_net(obs_tensor)
+    policy.set_training_mode(training)
+    return q_values.max(dim=1)[0].cpu().numpy()
+
+
+def greedy_episodes(
+    model: Any, env: gym.Env, episodes: int, first_seed: int, gamma: float
+) -> tuple[list[float], list[float], list[float]]:
+    """Over ``episodes`` greedy episodes (seeded ``first_seed``, ``first_seed + 1``, ...): max_a Q(s_t, a) at every
+    visited state, the discounted return G_t obtained from it, and every reward received."""
+    predicted: list[float] = []
+    actual: list[float] = []
+    received: list[float] = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=first_seed + episode)
+        observations, rewards, done = [], [], False
+        while not done:
+            observations.append(obs)
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            rewards.append(float(reward))
+            done = terminated or truncated
+        returns = np.zeros(len(rewards))
+        running = 0.0
+        for t in reversed(range(len(rewards))):
+            running = rewards[t] + gamma * running
+            returns[t] = running
+        predicted.extend(max_q(model.policy, np.array(observations)).tolist())
+        actual.extend(returns.tolist())
+        received.extend(rewards)
+    return predicted, actual, received

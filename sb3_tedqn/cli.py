@@ -6,6 +6,7 @@ The ``sb3-tedqn`` command (also ``python -m sb3_tedqn``).
     sb3-tedqn tune  --algo tedqn --env CartPole-v1 --n-trials 20        rl_zoo3's train -optimize (optuna)
     sb3-tedqn compare --env CartPole-v1 --algos dqn tedqn --seeds 5     an (algorithm x seed) grid and its report
     sb3-tedqn report runs/CartPole-v1                                   re-render a grid's report, no training
+    sb3-tedqn diagnose logs/dqn/CartPole-v1_1                           is this DQN unstable? what to run next
 
 Every rl_zoo3 flag of those commands is accepted. Added here: ``--setting NAME`` picks the hyperparameter entry
 ``NAME/<env>`` (for example ``--setting paper``) instead of ``<env>``. Without ``-conf``, the hyperparameters
@@ -167,11 +168,16 @@ def main(argv: Sequence[str] | None = None) -> None:
 
 def _main(argv: Sequence[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
-    commands = ("train", "enjoy", "tune", "compare", "report")
+    commands = ("train", "enjoy", "tune", "compare", "report", "diagnose")
     if not argv or argv[0] not in commands:
         print(__doc__)
         sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
     command, rest = argv[0], argv[1:]
+    if command == "diagnose":
+        from sb3_tedqn.diagnose import main as diagnose_main
+
+        diagnose_main(rest)
+        return
     if command in ("compare", "report"):
         from sb3_tedqn.compare.cli import main as compare_main
 

@@ -1,0 +1,318 @@
+"""
+``sb3-tedqn diagnose``: the decision guide's diagnosis of a DQN, as one command.
+
+    sb3-tedqn diagnose logs/dqn/CartPole-v1_1            a run you have: an RL Zoo log folder, or a model .zip
+    sb3-tedqn diagnose model.zip --env CartPole-v1       (a .zip outside a zoo folder needs --env)
+    sb3-tedqn diagnose --env CartPole-v1 --seeds 3       a setting: train it on a few seeds first, then diagnose
+
+From a saved run it computes the held-out max Q of the saved model (the mean over states visited by a seeded
+random policy of max_a Q(s, a), the states ``QDiagnosticCallback`` uses) against the bound on true values
+max(r_max, 0) / (1 - gamma), with r_max from ``--r-max`` or else the largest reward it observes; where the rewards
+have no useful maximum (a shaped reward) it says so and judges the overestimation gap instead. It reads the run's
+``evaluations.npz`` for a fall-back: the threshold reached, then the floor (a random policy's score) again. Files
+saved by SB3's own DQN are read as they are. It ends with the guide's advice and the command to run next;
+``--json`` prints the same as JSON. The rules are those of ``sb3_tedqn.diagnosis``.
+"""
+
+import argparse
+import json
+import sys
+import zipfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from sb3_tedqn import diagnosis
+
+HELDOUT_SEED, N_HELDOUT, N_EPISODES = 12_345, 512, 5
+
+
+class DiagnoseError(ValueError):
+    """Input that cannot be diagnosed; its message is the one line the command prints."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sb3-tedqn diagnose", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("path", nargs="?", help="an RL Zoo log folder (or a folder of them), or a model .zip")
+    parser.add_argument("--env", help="the env id (read from the zoo folder when there is one)")
+    parser.add_argument("--r-max", type=float, default=None, help="the largest reward of a step (default: observed)")
+    parser.add_argument("--threshold", type=float, default=None, help="the score that counts as learned "
+                        "(default: the env's reward_threshold)")  # fmt: skip
+    parser.add_argument("--json", action="store_true", help="print the diagnosis as JSON")
+    train = parser.add_argument_group("a setting to check (with --env and no PATH): trained first, as a small grid")
+    train.add_argument("--algo", default="dqn", help="the algorithm of this package to train (default dqn)")
+    train.add_argument("--seeds", type=int, default=3, help="seeds 0 .. N-1 (default 3)")
+    train.add_argument("-n", "--n-timesteps", type=int, default=None, help="steps per run (default: the entry's)")
+    train.add_argument("--setting", default=None, help="the hyperparameter entry <setting>/<env>")
+    train.add_argument("-params", "--hyperparams", nargs="+", default=(), help="zoo overrides, key:value")
+    train.add_argument("--out", default=None, help="the grid's folder (default runs/diagnose/<env>-<algo>)")
+    train.add_argument("--workers", type=int, default=2)
+    return parser
+
+
+def _fail(message: str) -> NoReturn:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+# ---- a saved run ------------------------------------------------------------------------------------------------
+
+
+def find_runs(path: Path) -> list[Path]:
+    """The model files to diagnose: ``path`` itself (a .zip), or the final model of each zoo run folder under it."""
+    if not path.exists():
+        raise DiagnoseError(f"{path}: no such file or folder")
+    if path.is_file():
+        if path.suffix != ".zip":
+            raise DiagnoseError(f"{path}: not a model .zip (SB3 saves models as .zip files)")
+        return [path]
+    folders = sorted({p.parent for p in path.rglob("evaluations.npz")} | {p.parent for p in path.rglob("*.zip")})
+    models = []
+    for folder in folders:
+        finals = [z for z in sorted(folder.glob("*.zip")) if z.stem not in ("best_model",) and "rl_model" not in z.stem]
+        if finals:
+            models.append(finals[0])
+        elif (folder / "best_model.zip").exists():
+            models.append(folder / "best_model.zip")
+    if not models:
+        raise DiagnoseError(f"{path}: no saved model (.zip) in it or below it; give an RL Zoo log folder or a .zip")
+    return models
+
+
+def env_of(model_file: Path, given: str | None) -> str:
+    """``--env``, or the zoo's record of the run (``<env>/args.yml``), or the zoo's folder name ``<env>_<n>``."""
+    if given:
+        return given
+    folder = model_file.parent
+    for args_file in sorted(folder.glob("*/args.yml")):
+        import yaml
+
+        try:
+            args = yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader)  # the zoo writes an OrderedDict
+        except yaml.YAMLError:
+            continue
+        if isinstance(args, dict) and args.get("env"):
+            return str(args["env"])
+    name, _, number = folder.name.rpartition("_")
+    if name and number.isdigit():
+        return name
+    raise DiagnoseError(f"{model_file}: which env was it trained on? Give --env ENV")
+
+
+def load_model(model_file: Path, env_id: str) -> Any:
+    """The saved model, read by the class that wrote it: SB3's own DQN or this package's algorithms."""
+    from gymnasium import spaces
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    try:
+        data, _, _ = load_from_zip_file(model_file, device="cpu", load_data=True)
+    except (zipfile.BadZipFile, ValueError, KeyError, EOFError, OSError) as error:
+        raise DiagnoseError(f"{model_file}: not a readable SB3 model file ({type(error).__name__}: {error})") from None
+    if not data or "policy_class" not in data:
+        raise DiagnoseError(f"{model_file}: not a readable SB3 model file (no saved data)")
+    policy_class = data["policy_class"]
+    action_space = data.get("action_space")
+    if action_space is not None and not isinstance(action_space, spaces.Discrete):
+        raise DiagnoseError(
+            f"{model_file}: its action space is {action_space}; the diagnosis reads Q-values, one per discrete "
+            "action (DQN and its family), and this model has a continuous or non-discrete action space"
+        )
+    from stable_baselines3 import DQN as SB3DQN
+    from stable_baselines3.dqn.policies import DQNPolicy
+
+    from sb3_tedqn import TEDQN
+    from sb3_tedqn.policies import TEDQNPolicy
+
+    if not isinstance(policy_class, type) or not issubclass(policy_class, (DQNPolicy, TEDQNPolicy)):
+        name = getattr(policy_class, "__name__", repr(policy_class))
+        raise DiagnoseError(
+            f"{model_file}: a {name} model, not a DQN's (actor-critic files of PPO, A2C, SAC and the like have no "
+            "Q-network to diagnose)"
+        )
+    check_env_id(env_id)
+    algo = TEDQN if issubclass(policy_class, TEDQNPolicy) else SB3DQN
+    try:
+        return algo.load(model_file, device="cpu")
+    except Exception as error:  # a damaged archive entry, a missing parameter, ...
+        raise DiagnoseError(f"{model_file}: could not be loaded ({type(error).__name__}: {error})") from None
+
+
+def check_env_id(env_id: str) -> None:
+    import gymnasium as gym
+
+    from sb3_tedqn.zoo import register
+
+    register()  # envs of the zoo's own registry (and MinAtar, where installed)
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as error:
+        raise DiagnoseError(f"--env {env_id}: no such env ({error})") from None
+
+
+def _scores(folder: Path) -> list[float] | None:
+    file = folder / "evaluations.npz"
+    if not file.exists():
+        return None
+    try:
+        return np.load(file)["results"].mean(axis=1).tolist()
+    except (OSError, ValueError, KeyError) as error:
+        raise DiagnoseError(f"{file}: not a readable evaluations file ({error})") from None
+
+
+def diagnose_model(model_file: Path, env_id: str, r_max: float | None, threshold: float | None) -> dict[str, Any]:
+    """One saved run against the guide's rules."""
+    import gymnasium as gym
+
+    from sb3_tedqn.callbacks import greedy_episodes, heldout_states, max_q
+
+    model = load_model(model_file, env_id)
+    env = gym.make(env_id)
+    if env.observation_space.shape != model.observation_space.shape:
+        raise DiagnoseError(f"{model_file}: its observations {model.observation_space} are not {env_id}'s")
+    gamma = float(model.gamma)
+    states, seen = heldout_states(env, N_HELDOUT, HELDOUT_SEED)
+    heldout = float(max_q(model.policy, states).mean())
+    predicted, actual, received = greedy_episodes(model, env, N_EPISODES, HELDOUT_SEED + 1, gamma)
+    rewards = np.concatenate([seen, received])
+    bound: diagnosis.Bound | None
+    if r_max is not None:
+        bound = diagnosis.value_bound(r_max, gamma, "--r-max")
+    else:
+        bound = diagnosis.bound_from_rewards(rewards, gamma)
+    result: dict[str, Any] = {"model": str(model_file), "env": env_id, "gamma": gamma, "heldout_q": heldout}
+    if bound is not None:
+        result.update(bound=bound.value, r_max=bound.r_max, bound_source=bound.source)
+        result["over"] = diagnosis.over_bound(heldout, bound)
+    else:
+        gap = float(np.mean(predicted) - np.mean(actual))
+        result.update(bound=None, bound_source=f"none: the rewards take {np.unique(rewards).size} distinct values "
+                      "(a shaped reward has no useful maximum); the overestimation gap is judged instead")  # fmt: skip
+        result.update(predicted_q=float(np.mean(predicted)), discounted_return=float(np.mean(actual)), gap=gap)
+        result["over"] = diagnosis.overestimating(float(np.mean(predicted)), float(np.mean(actual)))
+    if threshold is None:
+        threshold = env.spec.reward_threshold if env.spec is not None else None
+    scores = _scores(model_file.parent)
+    result["threshold"] = threshold
+    if scores is None:
+        result["fell_back"] = None
+        result["fell_back_note"] = "no evaluations.npz beside the model: the fall-back is not checked"
+    elif threshold is None:
+        result["fell_back"] = None
+        result["fell_back_note"] = "the env has no reward_threshold: give --threshold to check a fall-back"
+    else:
+        floor = diagnosis.random_policy_score(env_id)
+        result.update(floor=floor, scores=scores, fell_back=diagnosis.fell_back(scores, threshold, floor))
+        result["reached"] = max(scores) >= threshold
+    env.close()
+    return result
+
+
+# ---- the output -------------------------------------------------------------------------------------------------
+
+
+def advice_of(runs: Sequence[dict[str, Any]], env_id: str) -> dict[str, Any]:
+    verdict = diagnosis.verdict([r["over"] for r in runs], [r.get("fell_back") for r in runs])
+    advice = diagnosis.ADVICE[verdict]
+    sentence = advice.sentence
+    if verdict == "stable" and not any(r.get("reached") for r in runs):
+        sentence = ("No run reached the threshold, so this says only that the values stayed under the bound (a "
+                    "longer run, such as the entry's full budget, tells more). " + sentence)  # fmt: skip
+    return {"verdict": verdict, "advice": sentence, "guide_row": advice.row, "next": advice.command(env_id)}
+
+
+def run_line(run: dict[str, Any]) -> str:
+    name = run.get("seed_name") or run["model"]
+    if run["bound"] is not None:
+        side = "over" if run["over"] else "under"
+        values = (f"held-out max Q {run['heldout_q']:.1f} {side} the bound {run['bound']:.1f} "
+                  f"(r_max {run['r_max']:g}, {run['bound_source']})")  # fmt: skip
+        if "over_at" in run:
+            values += f"; over the bound at {run['over_at']} of {run['evaluations']} evaluations"
+    else:
+        side = "overestimating" if run["over"] else "not overestimating"
+        values = (f"held-out max Q {run['heldout_q']:.1f}, no bound ({run['bound_source']}); predicted "
+                  f"{run['predicted_q']:.1f} against {run['discounted_return']:.1f} obtained: {side}")  # fmt: skip
+    if run.get("fell_back") is None:
+        score = run.get("fell_back_note", "fall-back not checked")
+    elif not run["reached"]:
+        score = (f"the score never reached the threshold {run['threshold']:g} (best evaluation "
+                 f"{max(run['scores']):.1f}): too little learned to show a fall-back")  # fmt: skip
+    else:
+        score = f"score fell back: {'yes' if run['fell_back'] else 'no'} (threshold {run['threshold']:g})"
+    return f"{name}: {values}; {score}"
+
+
+def report(runs: list[dict[str, Any]], env_id: str, as_json: bool) -> None:
+    summary = {"env": env_id, "runs": runs, **advice_of(runs, env_id)}
+    if as_json:
+        print(json.dumps(summary, indent=2))
+        return
+    for run in runs:
+        print(run_line(run))
+    print(f"Advice: {summary['advice']}")
+    print(f"Next: {summary['next']}")
+
+
+# ---- a setting, trained first -----------------------------------------------------------------------------------
+
+
+def diagnose_setting(args: argparse.Namespace) -> list[dict[str, Any]]:
+    from sb3_tedqn.compare.grid import GridSpec, run_grid
+    from sb3_tedqn.zoo import ZOO_ALGOS
+
+    if args.algo not in ZOO_ALGOS:
+        raise DiagnoseError(f"--algo {args.algo}: not an algorithm of this package ({', '.join(ZOO_ALGOS)})")
+    if args.seeds < 1 or (args.n_timesteps is not None and args.n_timesteps <= 0):
+        raise DiagnoseError("--seeds and -n/--n-timesteps must be positive")
+    check_env_id(args.env)
+    budget = args.n_timesteps or 100_000
+    eval_freq = max(500, budget // 20)
+    grid = GridSpec(
+        env=args.env, algos=(args.algo,), seeds=tuple(range(args.seeds)), n_timesteps=args.n_timesteps,
+        setting=args.setting, eval_freq=eval_freq, eval_episodes=10, q_eval_freq=eval_freq,
+        params=tuple(args.hyperparams),
+    )  # fmt: skip
+    out = Path(args.out or f"runs/diagnose/{args.env}-{args.algo}")
+    try:
+        statuses = run_grid(grid, out, workers=args.workers)
+    except (RuntimeError, ValueError) as error:
+        raise DiagnoseError(str(error)) from None
+    runs = []
+    for status in statuses:
+        folder = out / "runs" / args.algo / f"seed{status['seed']}"
+        if status.get("state") != "done":
+            raise DiagnoseError(f"seed {status['seed']} did not finish: see {folder / 'train.log'}")
+        [model_file] = find_runs(folder / "logs")
+        run = diagnose_model(model_file, args.env, args.r_max, args.threshold)
+        heldout = json.loads((folder / "result.json").read_text()).get("q", {}).get("heldout_q", [])
+        if run["bound"] is not None and heldout:
+            run.update(over_at=sum(q > run["bound"] for q in heldout), evaluations=len(heldout))
+            run["over"] = run["over"] or run["over_at"] > 0  # over at any evaluation counts
+        run["seed_name"] = f"seed {status['seed']}"
+        runs.append(run)
+    return runs
+
+
+def main(argv: Sequence[str]) -> None:
+    args = _parser().parse_args(list(argv))
+    try:
+        if args.path is None:
+            if not args.env:
+                _fail("give PATH (a zoo log folder or a model .zip), or --env ENV to train a setting and diagnose it")
+            runs = diagnose_setting(args)
+            env_id = args.env
+        else:
+            models = find_runs(Path(args.path))
+            envs = [env_of(model, args.env) for model in models]
+            if len(set(envs)) > 1:
+                raise DiagnoseError(f"{args.path}: runs of several envs ({', '.join(sorted(set(envs)))}); give one")
+            env_id = envs[0]
+            check_env_id(env_id)
+            runs = [diagnose_model(model, env_id, args.r_max, args.threshold) for model in models]
+    except DiagnoseError as error:
+        _fail(str(error))
+    report(runs, env_id, args.json)

@@ -1,0 +1,194 @@
+"""
+``sb3-tedqn diagnose`` and the rules it shares with the decision guide (``sb3_tedqn.diagnosis``).
+
+- the guide's "What to set" table holds, word for word, the row of every verdict the command can give;
+- the rules, applied to the committed grid cells, give the guide's own counts (DQN's values over the bound on
+  CartPole-v1, the fall-backs at a target update every 10 env steps on Acrobot-v1);
+- from a saved run (an RL Zoo folder, a SB3 DQN .zip) the held-out max Q equals one computed here by hand;
+- bad input gets one clear line and exit status 2.
+"""
+
+import json
+import re
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import DQN as SB3DQN
+
+from sb3_tedqn import diagnosis
+from sb3_tedqn.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+
+
+def what_to_set_rows(text: str) -> list[list[str]]:
+    """The cells of the guide's "What to set" table."""
+    section = text.split("## 3. What to set", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("|---")]
+    return [[cell.strip() for cell in re.split(r"(?<!\\)\|", row)[1:-1]] for row in rows[1:]]
+
+
+def advice_rows_found(text: str) -> dict[str, int]:
+    rows = what_to_set_rows(text)
+    return {verdict: sum(r[0] == a.row and r[1] == a.run for r in rows) for verdict, a in diagnosis.ADVICE.items()}
+
+
+def test_every_verdict_has_its_row_in_the_guide():
+    text = (ROOT / "docs" / "when.md").read_text()
+    assert len(what_to_set_rows(text)) >= 10
+    assert advice_rows_found(text) == {verdict: 1 for verdict in diagnosis.ADVICE}
+    # control: a guide whose row was reworded (the advice changed) no longer matches
+    changed = text.replace("| keep DQN (or DDQN) |", "| keep DQN |")
+    assert advice_rows_found(changed)["stable"] == 0
+
+
+def cells(grid: str, label: str) -> list[dict]:
+    return [json.loads((RESULTS / grid / "runs" / label / f"seed{s}" / "result.json").read_text()) for s in range(10)]
+
+
+def verdicts(grid: str, label: str, env_id: str, bound: float, threshold: float) -> tuple[int, int]:
+    """(seeds over the bound at the end, seeds that fell back) by the package's rules, from committed cells."""
+    floor = diagnosis.random_policy_score(env_id)
+    over = falls = 0
+    for cell in cells(grid, label):
+        over += diagnosis.over_bound(cell["q"]["heldout_q"][-1], diagnosis.Bound(bound, 0.0, "test"))
+        falls += diagnosis.fell_back(np.mean(cell["episode_returns"], axis=1), threshold, floor)
+    return over, falls
+
+
+def test_the_rules_give_the_guides_counts_on_the_committed_grids():
+    # the guide: DQN's held-out values ended above the bound on 10 of 10 seeds 0-9, TEDQN's on 1
+    assert verdicts("CartPole-v1-rivals", "dqn", "CartPole-v1", 100.0, 475)[0] == 10
+    assert verdicts("CartPole-v1-rivals", "tedqn", "CartPole-v1", 100.0, 475)[0] == 1
+    # the guide: at a target update every 10 env steps DQN's evaluations fell back to -500 after reaching -100
+    # on 8 of 10 seeds, TEDQN's never; DQN + LayerNorm fell back on 1 of 10
+    p = "target_update_interval=10"
+    assert verdicts("Acrobot-v1-rivals", f"dqn@{p}", "Acrobot-v1", 0.0, -100) == (0, 8)
+    assert verdicts("Acrobot-v1-rivals", f"tedqn@{p}", "Acrobot-v1", 0.0, -100) == (0, 0)
+    assert verdicts("Acrobot-v1-rivals", f"dqn@{p},layer_norm=true", "Acrobot-v1", 0.0, -100) == (0, 1)
+    # and what the command would say of each
+    assert diagnosis.verdict([True, False], [False, False]) == "over_bound"
+    assert diagnosis.verdict([False, False], [False, True]) == "falls_back"
+    assert diagnosis.verdict([False, False], [False, None]) == "stable"
+
+
+def test_the_rules_on_plain_numbers():
+    assert diagnosis.fell_back([-500, -90, -80, -480], -100, floor=-500)  # -480 <= -500 + 0.1 * 400 = -460
+    assert not diagnosis.fell_back([-500, -90, -80, -450], -100, floor=-500)
+    assert not diagnosis.fell_back([-500, -480, -500], -100, floor=-500)  # never learned: no fall-back
+    assert diagnosis.fell_back([1, 2], None, floor=0) is None
+    bound = diagnosis.bound_from_rewards([1.0, 1.0, 1.0], 0.99)
+    assert bound is not None and abs(bound.value - 100.0) < 1e-9
+    assert diagnosis.bound_from_rewards([-1.0, 0.0], 0.99).value == 0.0  # max(r_max, 0) / (1 - gamma)
+    assert diagnosis.bound_from_rewards(np.linspace(-3, 3, 50), 0.99) is None  # shaped
+    assert diagnosis.overestimating(30.0, 10.0) and not diagnosis.overestimating(15.0, 10.0)
+
+
+@pytest.fixture(scope="module")
+def sb3_file(tmp_path_factory) -> Path:
+    """A model saved by SB3's own DQN, with no zoo folder around it."""
+    path = tmp_path_factory.mktemp("sb3") / "model.zip"
+    SB3DQN("MlpPolicy", "CartPole-v1", learning_starts=100, buffer_size=2_000, seed=0).learn(600).save(path)
+    return path
+
+
+def diagnose_json(args, capsys) -> dict:
+    main(["diagnose", *args, "--json"])
+    return json.loads(capsys.readouterr().out)
+
+
+def test_an_sb3_dqn_file(sb3_file, capsys):
+    out = diagnose_json([str(sb3_file), "--env", "CartPole-v1"], capsys)
+    [run] = out["runs"]
+    # the held-out max Q computed here by hand: 512 states of a random policy seeded 12345, online network's max
+    env = gym.make("CartPole-v1")
+    obs, _ = env.reset(seed=12_345)
+    env.action_space.seed(12_345)
+    states = []
+    while len(states) < 512:
+        states.append(obs)
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            obs, _ = env.reset()
+    model = SB3DQN.load(sb3_file, device="cpu")
+    with th.no_grad():
+        expected = model.q_net(th.as_tensor(np.array(states))).max(dim=1)[0].mean().item()
+    assert abs(run["heldout_q"] - expected) < 1e-5
+    assert abs(run["bound"] - 100.0) < 1e-6 and run["bound_source"] == "the largest reward observed"
+    assert run["over"] is False and out["verdict"] == "stable"
+    assert run["fell_back"] is None  # no evaluations beside a bare file
+    assert out["next"] == "sb3-tedqn train --algo dqn --env CartPole-v1 -params layer_norm:True"
+    # --r-max: a bound under the values turns the verdict and the advice
+    low = diagnose_json([str(sb3_file), "--env", "CartPole-v1", "--r-max", str(expected * 0.01 / 2)], capsys)
+    assert low["runs"][0]["over"] is True and low["runs"][0]["bound_source"] == "--r-max"
+    assert low["verdict"] == "over_bound" and low["next"] == "sb3-tedqn train --algo tedqn --env CartPole-v1"
+
+
+def test_a_zoo_folder_with_its_evaluations(tmp_path, capsys):
+    main(["train", "--algo", "dqn", "--env", "CartPole-v1", "-n", "2000", "--eval-freq", "500", "--eval-episodes",
+          "2", "-f", str(tmp_path / "logs"), "--log-interval", "-1"])  # fmt: skip
+    capsys.readouterr()
+    out = diagnose_json([str(tmp_path / "logs")], capsys)  # the env is read from the zoo's folder
+    [run] = out["runs"]
+    assert out["env"] == "CartPole-v1" and run["model"].endswith("CartPole-v1_1/CartPole-v1.zip")
+    evaluations = np.load(tmp_path / "logs" / "dqn" / "CartPole-v1_1" / "evaluations.npz")
+    assert run["scores"] == pytest.approx(evaluations["results"].mean(axis=1).tolist())
+    assert run["threshold"] == 475 and run["fell_back"] is False
+    main(["diagnose", str(tmp_path / "logs" / "dqn" / "CartPole-v1_1")])
+    text = capsys.readouterr().out.splitlines()
+    assert text[0].startswith(run["model"]) and "under the bound 100.0" in text[0]
+    assert text[-2].startswith("Advice: No run reached the threshold") and text[-1].startswith("Next: sb3-tedqn train")
+
+
+def test_a_shaped_reward_uses_the_overestimation_gap(tmp_path, capsys):
+    path = tmp_path / "lunar.zip"
+    SB3DQN("MlpPolicy", "LunarLander-v3", learning_starts=10_000, buffer_size=2_000, seed=0).save(path)
+    [run] = diagnose_json([str(path), "--env", "LunarLander-v3"], capsys)["runs"]
+    assert run["bound"] is None and "shaped reward" in run["bound_source"]
+    assert run["gap"] == pytest.approx(run["predicted_q"] - run["discounted_return"])
+
+
+def test_a_setting_trained_first(tmp_path, capsys):
+    out = tmp_path / "grid"
+    main(["diagnose", "--env", "CartPole-v1", "--seeds", "1", "-n", "1500", "--out", str(out)])
+    lines = capsys.readouterr().out.splitlines()
+    seed_line = next(line for line in lines if line.startswith("seed 0: "))
+    heldout = json.loads((out / "runs" / "dqn" / "seed0" / "result.json").read_text())["q"]["heldout_q"]
+    assert f"over the bound at 0 of {len(heldout)} evaluations" in seed_line and max(heldout) < 100
+    assert lines[-1] == "Next: sb3-tedqn train --algo dqn --env CartPole-v1 -params layer_norm:True"
+
+
+def fails_with(args, capsys, *words) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["diagnose", *args])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error: "), err
+    for word in words:
+        assert word in err, err
+    return err
+
+
+def test_bad_input_gets_one_line(tmp_path, capsys, sb3_file):
+    from stable_baselines3 import PPO, SAC
+
+    PPO("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=32).save(tmp_path / "ppo.zip")
+    fails_with([str(tmp_path / "ppo.zip"), "--env", "CartPole-v1"], capsys, "ActorCriticPolicy", "not a DQN")
+    SAC("MlpPolicy", "Pendulum-v1", buffer_size=100).save(tmp_path / "sac.zip")
+    fails_with([str(tmp_path / "sac.zip"), "--env", "Pendulum-v1"], capsys, "continuous")
+    fails_with([str(tmp_path / "missing.zip")], capsys, "no such file")
+    (tmp_path / "damaged.zip").write_bytes(b"PK\x03\x04 not really a zip")
+    fails_with([str(tmp_path / "damaged.zip"), "--env", "CartPole-v1"], capsys, "not a readable SB3 model file")
+    fails_with([str(sb3_file), "--env", "NoSuchEnv-v0"], capsys, "no such env")
+    fails_with(["--env", "NoSuchEnv-v0"], capsys, "no such env")
+    fails_with([str(sb3_file)], capsys, "Give --env")  # a bare file: which env?
+    fails_with([], capsys, "give PATH")
+    (tmp_path / "empty").mkdir()
+    fails_with([str(tmp_path / "empty")], capsys, "no saved model")
+    # control: the same file with its env is diagnosed
+    main(["diagnose", str(sb3_file), "--env", "CartPole-v1"])
+    assert capsys.readouterr().out.splitlines()[-1].startswith("Next: ")
