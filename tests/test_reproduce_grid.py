@@ -14,14 +14,20 @@ after some thousand steps). So the cell's rerun on another kind of machine is co
     python -m tests.test_reproduce_grid --record
 
 from code whose rerun still equals the grid's on the grid's own kind of machine. The test compares with that
-file where this machine's kind has one, and with the grid's cell otherwise.
+file where this machine's kind has one. On a kind with none (most users' machines) a difference is no fault of the
+code: there the rerun passes if it equals the run of any recorded kind, and otherwise the test checks what holds on
+every machine (the same short run twice gives the same result) and then skips, naming the machine and how to
+record one.
 """
 
+import dataclasses
 import json
 import re
 import shutil
 import sys
 from pathlib import Path
+
+import pytest
 
 from sb3_tedqn.compare import GridSpec, run_grid
 from sb3_tedqn.compare.provenance import machine, machine_name
@@ -46,15 +52,20 @@ def first_differing_episode(a: dict, b: dict) -> int | None:
     return next((i + 1 for i, (x, y) in enumerate(pairs) if x != y), None)
 
 
-def rerun(out: Path, grid_dir: Path = GRID, label: str = LABEL, seed: int = SEED) -> Path:
-    """Run a cell of a committed grid through the grid machinery under ``out``, with the grid's own ``grid.json``
-    settings; the folder of its run."""
+def grid_spec(grid_dir: Path = GRID, label: str = LABEL, seed: int = SEED) -> GridSpec:
+    """One cell of a committed grid, with the grid's own ``grid.json`` settings."""
     spec = json.loads((grid_dir / "grid.json").read_text())
-    grid = GridSpec(
+    return GridSpec(
         env=spec["env"], algos=(label,), seeds=(seed,), n_timesteps=spec["n_timesteps"], setting=spec["setting"],
         eval_freq=spec["eval_freq"], eval_episodes=spec["eval_episodes"], q_eval_freq=spec["q_eval_freq"],
         params=tuple(spec["params"]),
     )  # fmt: skip
+
+
+def rerun(out: Path, grid_dir: Path = GRID, label: str = LABEL, seed: int = SEED, grid: GridSpec | None = None) -> Path:
+    """Run a cell of a committed grid through the grid machinery under ``out`` (by default with the grid's own
+    settings); the folder of its run."""
+    grid = grid_spec(grid_dir, label, seed) if grid is None else grid
     [status] = run_grid(grid, out, workers=1)
     assert status["state"] == "done", status
     return out / "runs" / label / f"seed{seed}"
@@ -64,27 +75,47 @@ def grid_cell() -> Path:
     return GRID / "runs" / LABEL / f"seed{SEED}"
 
 
-def reference() -> Path:
-    """The committed run this machine must reproduce: its kind's reproduction, or else the grid's own cell."""
-    own = machine_folder() / LABEL / f"seed{SEED}"
-    return own if (own / "result.json").exists() else grid_cell()
+def recorded_runs() -> dict[str, Path]:
+    """Every committed run of the cell: the grid's own, and each recorded kind's reproduction."""
+    runs = {"the grid's cell": grid_cell()}
+    for folder in sorted(GRID.glob(f"reproductions/*/{LABEL}/seed{SEED}")):
+        runs[folder.parents[1].name] = folder
+    return runs
+
+
+RECORD_HINT = (
+    "record one with `python -m tests.test_reproduce_grid --record` from a commit whose rerun equals a recorded "
+    "kind's on that kind, and commit the folder it writes"
+)
 
 
 def test_a_committed_grid_cell_is_reproduced_bit_for_bit(tmp_path):
-    expected = reference()
     result = json.loads((rerun(tmp_path) / "result.json").read_text())
-    committed = json.loads((expected / "result.json").read_text())
-    hint = (
-        f"compared with {expected.relative_to(GRID.parent)}; this machine: {machine_name(machine())}. On a kind of "
-        "machine with no reproduction of its own the cell can differ with the same code: record one with "
-        "`python -m tests.test_reproduce_grid --record` from a commit whose rerun equals the grid's cell"
-    )
-    assert result.keys() == committed.keys(), hint
-    for key in committed:
-        assert result[key] == committed[key], f"{key} differs from the committed run ({hint})"
     # control: the comparison tells runs apart (another seed's committed files differ)
     other = json.loads((GRID / "runs" / LABEL / f"seed{SEED + 1}" / "result.json").read_text())
     assert other["episode_ends"] != result["episode_ends"]
+    here = machine_name(machine())
+    own = machine_folder() / LABEL / f"seed{SEED}"
+    if (own / "result.json").exists():  # this kind has a recording: it must hold bit for bit
+        committed = json.loads((own / "result.json").read_text())
+        hint = f"compared with {own.relative_to(GRID.parent)}; this machine: {here}"
+        assert result.keys() == committed.keys(), hint
+        for key in committed:
+            assert result[key] == committed[key], f"{key} differs from the committed run ({hint})"
+        return
+    equal = [name for name, run in recorded_runs().items() if json.loads((run / "result.json").read_text()) == result]
+    if equal:  # an unrecorded kind that computes as a recorded one does
+        return
+    # What holds on any machine: the same run twice gives the same numbers (a short run of the cell, twice)
+    short = dataclasses.replace(grid_spec(), n_timesteps=5_000, eval_freq=2_500, q_eval_freq=2_500)
+    first = json.loads((rerun(tmp_path / "a", grid=short) / "result.json").read_text())
+    second = json.loads((rerun(tmp_path / "b", grid=short) / "result.json").read_text())
+    assert first == second, f"two runs of the same cell differ on this machine ({here}): the training is not deterministic"
+    pytest.skip(
+        f"bit-for-bit reproduction not checked: no reproduction is recorded for this kind of processor ({here}), and "
+        f"the rerun differs from every recorded one ({', '.join(recorded_runs())}), as floating-point sums do "
+        f"between kinds; checked instead: two reruns here are identical. To check it on this kind, {RECORD_HINT}"
+    )
 
 
 def test_reproductions_name_their_machine_and_code():
