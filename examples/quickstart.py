@@ -1,13 +1,18 @@
 """Train a TEDQN agent on CartPole-v1, save it, load it back and evaluate it.
 
-python examples/quickstart.py                 # 40k steps, about 1.5 min on one core of the 2-core VM
+python examples/quickstart.py                 # 40k steps, well under a minute on one core of a 2-core VM
 python examples/quickstart.py --steps 2000    # a smoke run
+python examples/quickstart.py --threads 2     # torch's own default thread count instead of one
+
+One torch thread by default: for networks this small a second thread gains little on a quiet machine and loses a
+lot when another job holds a core (benchmarks/example_threads.py measures both).
 """
 
 import argparse
 import os
 import tempfile
 
+import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
@@ -19,7 +24,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=40_000, help="training timesteps")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=os.path.join(tempfile.gettempdir(), "tedqn_cartpole.zip"), help="where to save")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: best for small MLPs)")
     args = parser.parse_args()
+    th.set_num_threads(args.threads)
 
     model = TEDQN(
         "MlpPolicy",

@@ -57,3 +57,24 @@ def test_the_performance_table_is_the_committed_outputs(tmp_path):
     data["learn"]["CartPole-v1"]["variants"]["dqn"]["ratio_to_sb3_dqn"] += 0.1
     (changed / "learn_ratio.json").write_text(json.dumps(data))
     assert performance_table.render(changed) != performance_table.page_table()
+
+
+def test_the_guides_picture_is_drawn_from_the_diagnosis_rules(tmp_path):
+    """docs/_static/diagnosis.png is what docs/figures/diagnosis_flow.py draws (same size), and the script draws
+    each answer's command from the rules (a changed command changes the picture's text)."""
+    import importlib.util
+
+    import matplotlib.image
+
+    spec = importlib.util.spec_from_file_location("diagnosis_flow", ROOT / "docs" / "figures" / "diagnosis_flow.py")
+    flow = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(flow)
+    drawn = matplotlib.image.imread(flow.draw(tmp_path / "diagnosis.png"))
+    committed = matplotlib.image.imread(ROOT / "docs" / "_static" / "diagnosis.png")
+    assert drawn.shape == committed.shape and drawn.std() > 0.01  # not blank
+    from sb3_tedqn.diagnosis import ADVICE
+
+    text = flow.labels()
+    for verdict, advice in ADVICE.items():  # each answer's box holds its command, as the rules write it
+        shown = text[verdict].split("$ ", 1)[1].replace("\\", "").split()  # the words, without the line break
+        assert shown == advice.command("ENV").split(), verdict

@@ -2,6 +2,10 @@
 SB3's own DQN tests, with every sb3_tedqn class in place of ``stable_baselines3.DQN`` (tests/sb3/run_sb3_tests.py;
 the exclusions and their reasons are in tests/sb3/plugin.py). SB3's test files come from its source
 distribution on the package index, for the installed SB3 version.
+
+``make test`` runs them for ``DQN`` (the drop-in) and ``TEDQN`` (the ensemble, the blend and the next-action
+buffer, every path the other classes take); the thin subclasses that only set other arguments of the same class
+(DDQN, DSN, EDQN, ADQN) are marked slow and run in ``make test-all`` (about a minute each on a 2-core machine).
 """
 
 import pytest
@@ -9,7 +13,12 @@ import pytest
 from tests.sb3.run_sb3_tests import CLASSES, run_class, sb3_tests
 
 
-@pytest.mark.parametrize("name", CLASSES)
+IN_MAKE_TEST = ("DQN", "TEDQN")
+
+
+@pytest.mark.parametrize(
+    "name", [name if name in IN_MAKE_TEST else pytest.param(name, marks=pytest.mark.slow) for name in CLASSES]
+)
 def test_sb3_dqn_tests_pass(name):
     """One pytest process per class (each with one torch thread); ``make test``'s workers run them side by side."""
     result = run_class(name, sb3_tests())
