@@ -14,10 +14,10 @@ test-all:  ## every test, the slow ones too
 	$(PY) -m pytest -q -n 2 --dist loadgroup -m ""
 
 lint:
-	$(PY) -m ruff check sb3_tedqn tests examples benchmarks docs/conf.py
+	$(PY) -m ruff check sb3_tedqn tests examples benchmarks docs/conf.py docs/figures
 
 format:
-	$(PY) -m ruff format sb3_tedqn tests examples benchmarks
+	$(PY) -m ruff format sb3_tedqn tests examples benchmarks docs/figures
 
 type:
 	$(PY) -m mypy sb3_tedqn

@@ -12,9 +12,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from sb3_tedqn.diagnosis import ADVICE  # noqa: E402
+from sb3_tedqn.diagnosis import ADVICE
 
 OUT = Path(__file__).resolve().parents[1] / "_static" / "diagnosis.png"
 ENV = "ENV"
