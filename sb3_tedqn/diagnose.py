@@ -70,7 +70,8 @@ def find_runs(path: Path) -> list[Path]:
         if path.suffix != ".zip":
             raise DiagnoseError(f"{path}: not a model .zip (SB3 saves models as .zip files)")
         return [path]
-    folders = sorted({p.parent for p in path.rglob("evaluations.npz")} | {p.parent for p in path.rglob("*.zip")})
+    found = {p.parent for p in path.rglob("evaluations.npz")} | {p.parent for p in path.rglob("*.zip")}
+    folders = sorted(f for f in found if "checkpoints" not in f.relative_to(path).parts)  # a run's checkpoints
     models = []
     for folder in folders:
         finals = [z for z in sorted(folder.glob("*.zip")) if z.stem not in ("best_model",) and "rl_model" not in z.stem]

@@ -10,6 +10,7 @@
 
 import json
 import re
+import shutil
 from pathlib import Path
 
 import gymnasium as gym
@@ -132,6 +133,9 @@ def test_a_zoo_folder_with_its_evaluations(tmp_path, capsys):
     main(["train", "--algo", "dqn", "--env", "CartPole-v1", "-n", "2000", "--eval-freq", "500", "--eval-episodes",
           "2", "-f", str(tmp_path / "logs"), "--log-interval", "-1"])  # fmt: skip
     capsys.readouterr()
+    checkpoints = tmp_path / "logs" / "dqn" / "CartPole-v1_1" / "checkpoints"  # a run's checkpoints are no run
+    checkpoints.mkdir()
+    shutil.copy(tmp_path / "logs" / "dqn" / "CartPole-v1_1" / "CartPole-v1.zip", checkpoints / "checkpoint_2000.zip")
     out = diagnose_json([str(tmp_path / "logs")], capsys)  # the env is read from the zoo's folder
     [run] = out["runs"]
     assert out["env"] == "CartPole-v1" and run["model"].endswith("CartPole-v1_1/CartPole-v1.zip")
