@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
+import yaml
 
 from sb3_tedqn import diagnosis
 
@@ -74,7 +75,7 @@ def find_runs(path: Path) -> list[Path]:
     folders = sorted(f for f in found if "checkpoints" not in f.relative_to(path).parts)  # a run's checkpoints
     models = []
     for folder in folders:
-        finals = [z for z in sorted(folder.glob("*.zip")) if z.stem not in ("best_model",) and "rl_model" not in z.stem]
+        finals = [z for z in sorted(folder.glob("*.zip")) if z.stem != "best_model" and "rl_model" not in z.stem]
         if finals:
             models.append(finals[0])
         elif (folder / "best_model.zip").exists():
@@ -90,8 +91,6 @@ def env_of(model_file: Path, given: str | None) -> str:
         return given
     folder = model_file.parent
     for args_file in sorted(folder.glob("*/args.yml")):
-        import yaml
-
         try:
             args = yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader)  # the zoo writes an OrderedDict
         except yaml.YAMLError:
