@@ -71,6 +71,9 @@ def test_the_rules_give_the_guides_counts_on_the_committed_grids():
     assert verdicts("Acrobot-v1-rivals", f"dqn@{p}", "Acrobot-v1", 0.0, -100) == (0, 8)
     assert verdicts("Acrobot-v1-rivals", f"tedqn@{p}", "Acrobot-v1", 0.0, -100) == (0, 0)
     assert verdicts("Acrobot-v1-rivals", f"dqn@{p},layer_norm=true", "Acrobot-v1", 0.0, -100) == (0, 1)
+    # the recommendation page: the adopt-blind designs fell back on none of their 10 seeds at period 10
+    for design in ("layer_norm=true,target_decay=0.2", "layer_norm=true,n_steps=3"):
+        assert verdicts("Acrobot-v1-adopt-p10", f"tedqn@{p},{design}", "Acrobot-v1", 0.0, -100) == (0, 0)
     # and what the command would say of each
     assert diagnosis.verdict([True, False], [False, False]) == "over_bound"
     assert diagnosis.verdict([False, False], [False, True]) == "falls_back"
