@@ -47,15 +47,17 @@ def test_every_verdict_has_its_row_in_the_guide():
     assert advice_rows_found(changed)["stable"] == 0
 
 
-def cells(grid: str, label: str) -> list[dict]:
-    return [json.loads((RESULTS / grid / "runs" / label / f"seed{s}" / "result.json").read_text()) for s in range(10)]
+def cells(grid: str, label: str, seeds: range = range(10)) -> list[dict]:
+    return [json.loads((RESULTS / grid / "runs" / label / f"seed{s}" / "result.json").read_text()) for s in seeds]
 
 
-def verdicts(grid: str, label: str, env_id: str, bound: float, threshold: float) -> tuple[int, int]:
+def verdicts(
+    grid: str, label: str, env_id: str, bound: float, threshold: float, seeds: range = range(10)
+) -> tuple[int, int]:
     """(seeds over the bound at the end, seeds that fell back) by the package's rules, from committed cells."""
     floor = diagnosis.random_policy_score(env_id)
     over = falls = 0
-    for cell in cells(grid, label):
+    for cell in cells(grid, label, seeds):
         over += diagnosis.over_bound(cell["q"]["heldout_q"][-1], diagnosis.Bound(bound, 0.0, "test"))
         falls += diagnosis.fell_back(np.mean(cell["episode_returns"], axis=1), threshold, floor)
     return over, falls
@@ -74,6 +76,12 @@ def test_the_rules_give_the_guides_counts_on_the_committed_grids():
     # the recommendation page: the adopt-blind designs fell back on none of their 10 seeds at period 10
     for design in ("layer_norm=true,target_decay=0.2", "layer_norm=true,n_steps=3"):
         assert verdicts("Acrobot-v1-adopt-p10", f"tedqn@{p},{design}", "Acrobot-v1", 0.0, -100) == (0, 0)
+    # its confirmation on seeds 30-39: over the bound at the end on CartPole-v1, the winner 0, DQN + LayerNorm 0, DQN 10
+    fresh = range(30, 40)
+    winner = "layer_norm=true,target_decay=0.2"
+    assert verdicts("CartPole-v1-adopt-confirm", f"tedqn@{winner}", "CartPole-v1", 100.0, 475, fresh)[0] == 0
+    assert verdicts("CartPole-v1-adopt-confirm", "dqn@layer_norm=true", "CartPole-v1", 100.0, 475, fresh)[0] == 0
+    assert verdicts("CartPole-v1-adopt-confirm", "dqn", "CartPole-v1", 100.0, 475, fresh)[0] == 10
     # and what the command would say of each
     assert diagnosis.verdict([True, False], [False, False]) == "over_bound"
     assert diagnosis.verdict([False, False], [False, True]) == "falls_back"
