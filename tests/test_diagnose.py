@@ -51,9 +51,7 @@ def cells(grid: str, label: str, seeds: range = range(10)) -> list[dict]:
     return [json.loads((RESULTS / grid / "runs" / label / f"seed{s}" / "result.json").read_text()) for s in seeds]
 
 
-def verdicts(
-    grid: str, label: str, env_id: str, bound: float, threshold: float, seeds: range = range(10)
-) -> tuple[int, int]:
+def verdicts(grid: str, label: str, env_id: str, bound: float, threshold: float, seeds: range = range(10)) -> tuple[int, int]:
     """(seeds over the bound at the end, seeds that fell back) by the package's rules, from committed cells."""
     floor = diagnosis.random_policy_score(env_id)
     over = falls = 0
