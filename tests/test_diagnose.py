@@ -80,6 +80,11 @@ def test_the_rules_give_the_guides_counts_on_the_committed_grids():
     assert verdicts("CartPole-v1-adopt-confirm", f"tedqn@{winner}", "CartPole-v1", 100.0, 475, fresh)[0] == 0
     assert verdicts("CartPole-v1-adopt-confirm", "dqn@layer_norm=true", "CartPole-v1", 100.0, 475, fresh)[0] == 0
     assert verdicts("CartPole-v1-adopt-confirm", "dqn", "CartPole-v1", 100.0, 475, fresh)[0] == 10
+    # and at period 10 on Acrobot-v1 the scores fell back on 0 (winner), 3 (DQN + LayerNorm) and 8 (DQN) of seeds 30-39
+    confirm = "Acrobot-v1-adopt-p10-confirm"
+    assert verdicts(confirm, f"tedqn@{p},{winner}", "Acrobot-v1", 0.0, -100, fresh) == (0, 0)
+    assert verdicts(confirm, f"dqn@{p},layer_norm=true", "Acrobot-v1", 0.0, -100, fresh) == (0, 3)
+    assert verdicts(confirm, f"dqn@{p}", "Acrobot-v1", 0.0, -100, fresh) == (0, 8)
     # and what the command would say of each
     assert diagnosis.verdict([True, False], [False, False]) == "over_bound"
     assert diagnosis.verdict([False, False], [False, True]) == "falls_back"
