@@ -92,3 +92,36 @@ def test_every_quoted_figure_comes_from_a_committed_report(known):
 def test_a_changed_figure_is_caught(known):
     """Control: a figure one digit off the committed one is not accepted."""
     assert "0.09 [0.00, 0.25]" in known and "0.10 [0.00, 0.25]" not in known
+
+
+def selection_reading(page: str) -> dict[str, tuple[str, ...]]:
+    """The adopt-blind selection's reading table: candidate -> (smallest final P, where, smallest area P, mean)."""
+    rows = re.findall(r"^\| `([^`]+)` \| \**([0-9.]+)\** \(([^)]+)\) \| ([0-9.]+) \| ([0-9.]+) \|$", page, re.M)
+    return {c: (final, where, area, mean) for c, final, where, area, mean in rows}
+
+
+def test_the_selection_reading_follows_from_the_five_grids():
+    prefix = "target_update_interval=10"
+    grids = {
+        "CartPole-v1": "CartPole-v1-adopt",
+        "MountainCar-v0": "MountainCar-v0-adopt",
+        "Acrobot-v1 at period 10": "Acrobot-v1-adopt-p10",
+        "LunarLander-v3": "LunarLander-v3-adopt",
+        "Acrobot-v1": "Acrobot-v1-adopt",
+    }
+    table = selection_reading((ROOT / "docs" / "recommendation.md").read_text())
+    assert len(table) == 3
+    for candidate, quoted in table.items():
+        final, area = {}, []
+        for setting, grid in grids.items():
+            a, b = (candidate, "dqn")
+            if grid.endswith("p10"):
+                algo, _, options = candidate.partition("@")
+                a, b = f"{algo}@{prefix},{options}", f"dqn@{prefix}"
+            pairs = json.loads((RESULTS / grid / "pairs.json").read_text())["pairs"]
+            (pair,) = [p for p in pairs if (p["a"], p["b"]) == (a, b)]
+            final[setting] = pair["point"]
+            area.append(pair["area_point"])
+        where = min(final, key=final.get)
+        mean = sum(final.values()) / len(final)
+        assert quoted == (f"{final[where]:.2f}", where, f"{min(area):.2f}", f"{mean:.2f}"), candidate
