@@ -6,7 +6,8 @@ A quoted interval (``0.85 [0.72, 0.96]``: a probability of improvement or an IQM
 grid, its sweep reports, and ``report_first<N>.md/json`` where the pages quote how a grid read on its first
 seeds (``sb3-tedqn report <grid> --first-seeds N``). The paper's own Table 1 figures are the only others
 allowed, and they are listed here from the paper. A figure typed by hand that no committed file gives (a stale
-5-seed figure left after a grid grew, a typo) fails the test.
+5-seed figure left after a grid grew, a typo) fails the test. The recommendation page's adopt-blind tables are
+also checked cell by cell against the pairs of the grid they name (a figure in the wrong row fails there).
 """
 
 import json
@@ -125,3 +126,53 @@ def test_the_selection_reading_follows_from_the_five_grids():
         where = min(final, key=final.get)
         mean = sum(final.values()) / len(final)
         assert quoted == (f"{final[where]:.2f}", where, f"{min(area):.2f}", f"{mean:.2f}"), candidate
+
+
+def confirmation_tables(page: str) -> dict[str, list[list[str]]]:
+    """The adopt-blind confirmation's tables: grid folder -> the rows (cells) of the table after its paragraph."""
+    tables = {}
+    for block in re.split(r"\n(?=\*\*Confirmation, )", page)[1:]:
+        grid = re.search(r"`docs/results/([^`]+)`", block)
+        lines = [line for line in block.split("\n\n| ", 1)[1].split("\n\n", 1)[0].splitlines() if "---|" not in line]
+        tables[grid.group(1)] = [[cell.strip() for cell in line.strip().strip("|").split("|")] for line in lines]
+    return tables
+
+
+def check_confirmation_table(grid: str, rows: list[list[str]]) -> None:
+    """Each arm's P(arm > DQN) on the final score and on the area, and its final score, as the grid's pairs.json
+    gives them; DQN's own final score from the pairs where it is the second arm."""
+    dqn = json.loads((RESULTS / grid / "grid.json").read_text())["algos"][0]
+    prefix = dqn.partition("@")[2]
+    pairs = json.loads((RESULTS / grid / "pairs.json").read_text())["pairs"]
+    header, *arms = rows
+    final, area, score = (header.index(name) for name in ("P(arm > DQN), final", "P(arm > DQN), area", "final score"))
+    assert [arm[0] for arm in arms][:1] == ["DQN"] and len(arms) == 3, grid
+
+    def quoted(interval: dict, point: str, ci: str) -> str:
+        return f"{interval[point]:.2f} [{interval[ci][0]:.2f}, {interval[ci][1]:.2f}]"
+
+    for arm in arms:
+        if arm[0] == "DQN":
+            (stats,) = {(p["final_b"]["mean"], p["final_b"]["std"]) for p in pairs if p["b"] == dqn}
+            assert arm[score] == f"{stats[0]:.1f} ± {stats[1]:.1f}" and arm[final] == arm[area] == "—", grid
+            continue
+        algo, _, options = arm[0].strip("`").partition("@")
+        label = f"{algo}@{prefix},{options}" if prefix else f"{algo}@{options}"
+        (pair,) = [p for p in pairs if (p["a"], p["b"]) == (label, dqn)]
+        assert arm[final] == quoted(pair, "point", "ci95"), (grid, arm[0])
+        assert arm[area] == quoted(pair, "area_point", "area_ci95"), (grid, arm[0])
+        assert arm[score] == f"{pair['final_a']['mean']:.1f} ± {pair['final_a']['std']:.1f}", (grid, arm[0])
+
+
+def test_the_confirmation_tables_follow_from_their_grids():
+    page = (ROOT / "docs" / "recommendation.md").read_text()
+    tables = confirmation_tables(page)
+    assert {"CartPole-v1-adopt-confirm", "Acrobot-v1-adopt-p10-confirm"} <= set(tables)
+    assert set(tables) <= {p.parent.name for p in RESULTS.glob("*-adopt*confirm/pairs.json")}  # each one rendered
+    for grid, rows in tables.items():
+        check_confirmation_table(grid, rows)
+    # control: the labels of the winner's and DQN + LayerNorm's rows swapped on CartPole-v1 fail
+    header, dqn, winner, layer_norm = tables["CartPole-v1-adopt-confirm"]
+    swapped = [header, dqn, [layer_norm[0], *winner[1:]], [winner[0], *layer_norm[1:]]]
+    with pytest.raises(AssertionError):
+        check_confirmation_table("CartPole-v1-adopt-confirm", swapped)
