@@ -85,6 +85,9 @@ def test_the_rules_give_the_guides_counts_on_the_committed_grids():
     assert verdicts(confirm, f"tedqn@{p},{winner}", "Acrobot-v1", 0.0, -100, fresh) == (0, 0)
     assert verdicts(confirm, f"dqn@{p},layer_norm=true", "Acrobot-v1", 0.0, -100, fresh) == (0, 3)
     assert verdicts(confirm, f"dqn@{p}", "Acrobot-v1", 0.0, -100, fresh) == (0, 8)
+    # and on MountainCar-v0 no arm's score fell back (threshold -110) on seeds 30-39
+    for arm in ("dqn", "dqn@layer_norm=true", f"tedqn@{winner}"):
+        assert verdicts("MountainCar-v0-adopt-confirm", arm, "MountainCar-v0", 0.0, -110, fresh) == (0, 0)
     # and what the command would say of each
     assert diagnosis.verdict([True, False], [False, False]) == "over_bound"
     assert diagnosis.verdict([False, False], [False, True]) == "falls_back"
