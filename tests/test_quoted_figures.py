@@ -159,6 +159,7 @@ def check_confirmation_table(grid: str, rows: list[list[str]]) -> None:
         algo, _, options = arm[0].strip("`").partition("@")
         label = f"{algo}@{prefix},{options}" if prefix else f"{algo}@{options}"
         (pair,) = [p for p in pairs if (p["a"], p["b"]) == (label, dqn)]
+        assert pair["seeds_a"] == pair["seeds_b"] == 10, (grid, arm[0])  # a table is written once its grid is complete
         assert arm[final] == quoted(pair, "point", "ci95"), (grid, arm[0])
         assert arm[area] == quoted(pair, "area_point", "area_ci95"), (grid, arm[0])
         assert arm[score] == f"{pair['final_a']['mean']:.1f} ± {pair['final_a']['std']:.1f}", (grid, arm[0])
