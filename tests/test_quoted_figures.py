@@ -146,7 +146,7 @@ def check_confirmation_table(grid: str, rows: list[list[str]]) -> None:
     pairs = json.loads((RESULTS / grid / "pairs.json").read_text())["pairs"]
     header, *arms = rows
     final, area, score = (header.index(name) for name in ("P(arm > DQN), final", "P(arm > DQN), area", "final score"))
-    assert [arm[0] for arm in arms][:1] == ["DQN"] and len(arms) == 3, grid
+    assert len(arms) == 3 and arms[0][0] == "DQN", grid
 
     def quoted(interval: dict, point: str, ci: str) -> str:
         return f"{interval[point]:.2f} [{interval[ci][0]:.2f}, {interval[ci][1]:.2f}]"
