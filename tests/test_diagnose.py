@@ -88,6 +88,9 @@ def test_the_rules_give_the_guides_counts_on_the_committed_grids():
     # and on MountainCar-v0 no arm's score fell back (threshold -110) on seeds 30-39
     for arm in ("dqn", "dqn@layer_norm=true", f"tedqn@{winner}"):
         assert verdicts("MountainCar-v0-adopt-confirm", arm, "MountainCar-v0", 0.0, -110, fresh) == (0, 0)
+    # and on LunarLander-v3 none fell back either (threshold 200; no useful bound, so none is applied)
+    for arm in ("dqn", "dqn@layer_norm=true", f"tedqn@{winner}"):
+        assert verdicts("LunarLander-v3-adopt-confirm", arm, "LunarLander-v3", np.inf, 200, fresh)[1] == 0
     # and what the command would say of each
     assert diagnosis.verdict([True, False], [False, False]) == "over_bound"
     assert diagnosis.verdict([False, False], [False, True]) == "falls_back"
