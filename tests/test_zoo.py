@@ -51,7 +51,6 @@ def test_train_then_enjoy(tmp_path):
     assert "Mean reward" in out.stdout or "Episode Reward" in out.stdout
 
 
-
 def test_train_with_the_recommended_setting(tmp_path):
     """`sb3-tedqn train --setting recommended` builds the recommended model: LayerNorm in the Q-network, λ = 0.2."""
     cli("train", "--algo", "tedqn", "--env", "CartPole-v1", "--setting", "recommended", "--seed", "0", "-n", "600",
@@ -63,6 +62,7 @@ def test_train_with_the_recommended_setting(tmp_path):
     result = cli("train", "--algo", "sb3_dqn", "--env", "CartPole-v1", "--setting", "recommended", "-n", "600",
                  cwd=tmp_path, check=False)  # fmt: skip
     assert result.returncode != 0 and "recommended/CartPole-v1" in result.stdout + result.stderr
+
 
 def test_atari_through_the_zoo_path(tmp_path):
     """Pong with the `atari` entry (AtariWrapper, 4 frames, CnnPolicy, one stored copy of each frame): 50 of
