@@ -14,7 +14,7 @@ import yaml
 
 from sb3_tedqn import TEDQN
 from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import hyperparams_dir
+from sb3_tedqn.zoo.hyperparams import RECOMMENDED_SETTING, hyperparams_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 ENVS = ["CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3"]
@@ -251,7 +251,7 @@ def test_the_recommended_setting_runs_the_confirmed_arms(env, tmp_path):
     spec.pop("code", None)
     grid = GridSpec(**{key: tuple(value) if isinstance(value, list) else value for key, value in spec.items()})
     assert {winner, layer_norm} <= set(grid.algos) and grid.setting is None
-    named = dataclasses.replace(grid, setting="recommended")
+    named = dataclasses.replace(grid, setting=RECOMMENDED_SETTING)
     for label in (winner, layer_norm):
         algo = label.partition("@")[0]
         assert run_entry(named, algo, str(tmp_path)) == run_entry(grid, label, str(tmp_path)), label
