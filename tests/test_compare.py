@@ -142,6 +142,58 @@ def test_killed_run_fails_alone(tmp_path):
     assert (tmp_path / "runs" / "dqn" / "seed0" / "status.json").stat().st_mtime == done_at
 
 
+def test_a_run_stopped_after_its_training_ended_is_exported_not_retrained(tmp_path, monkeypatch):
+    """
+    The grid is stopped in the window after a run's training ended (final model saved, checkpoints still there)
+    and before its status was written. The rerun exports the run from its files, as the uninterrupted run's
+    result; with its final model damaged, the rerun resumes it from its checkpoint instead. Control: a rerun that
+    ignored the final model would fail, its zoo resume finding nothing unfinished.
+    """
+    import shutil
+
+    from sb3_tedqn.compare import grid as grid_module
+    from sb3_tedqn.compare.grid import RunSpec, execute_run
+
+    spec = GridSpec(algos=("dqn",), seeds=(0,), checkpoint_freq=500, **TINY)
+    full = tmp_path / "full" / "runs" / "dqn" / "seed0"
+    assert execute_run(RunSpec(spec, "dqn", 0, str(full)))["state"] == "done"
+
+    stopped = tmp_path / "stopped" / "runs" / "dqn" / "seed0"
+    real_run = subprocess.run
+
+    def train_then_stop(*args, **kwargs):
+        real_run(*args, **kwargs)
+        raise KeyboardInterrupt  # the grid is stopped as the training process exits
+
+    monkeypatch.setattr(grid_module.subprocess, "run", train_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        execute_run(RunSpec(spec, "dqn", 0, str(stopped)))
+    monkeypatch.setattr(grid_module.subprocess, "run", real_run)
+    model = "logs/dqn/CartPole-v1_1/CartPole-v1.zip"
+    assert (stopped / model).exists() and not (stopped / "status.json").exists()
+    assert list(stopped.glob("logs/*/*/checkpoints/checkpoint_*"))
+    damaged = tmp_path / "damaged" / "runs" / "dqn" / "seed0"
+    ignored = tmp_path / "ignored" / "runs" / "dqn" / "seed0"
+    for copy in (damaged, ignored):
+        shutil.copytree(stopped, copy)
+
+    status = execute_run(RunSpec(spec, "dqn", 0, str(stopped)))
+    assert status["state"] == "done" and status["exported_after_stop"], status
+    assert (stopped / "result.json").read_text() == (full / "result.json").read_text()
+    assert not list(stopped.glob("logs/*/*/checkpoints"))
+
+    (damaged / model).write_bytes((damaged / model).read_bytes()[:1000])  # stopped while saving it
+    status = execute_run(RunSpec(spec, "dqn", 0, str(damaged)))
+    assert status["state"] == "done" and status["resumed_from"].startswith("checkpoint_"), status
+    assert (damaged / "result.json").read_text() == (full / "result.json").read_text()
+    assert (damaged / model).read_bytes() != b"" and grid_module.finished_model(damaged, "dqn", "CartPole-v1")
+
+    monkeypatch.setattr(grid_module, "finished_model", lambda *args: None)
+    status = execute_run(RunSpec(spec, "dqn", 0, str(ignored)))
+    assert status["state"] == "failed"
+    assert "Nothing to resume" in (ignored / "train.log").read_text()
+
+
 def test_failed_run_is_reported_and_others_finish(tmp_path):
     conf = tmp_path / "conf"
     conf.mkdir()

@@ -16,7 +16,8 @@ Layout of ``--out``::
 A run counts as finished only once its ``status.json`` says ``done``. Runs checkpoint every ``checkpoint_freq``
 env steps (default: a tenth of the budget) into ``logs/<algo>/<env>_1/checkpoints/``; an unfinished run is
 resumed from its newest checkpoint (the same final model as an uninterrupted run), or redone from scratch when
-it has none. A finished run's checkpoints are deleted.
+it has none. A run stopped after its training ended but before its status was written (its final model is saved
+and whole) is not trained again: its results are exported from its files. A finished run's checkpoints are deleted.
 """
 
 import dataclasses
@@ -165,6 +166,10 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
     from sb3_tedqn.checkpoint import CheckpointError
 
     folder = Path(run.folder)
+    if finished_model(folder, run.algo, run.grid.env) is not None:  # stopped after training, before its status
+        status = {"state": "done", "returncode": 0, "log": str(folder / "train.log"), "algo": run.label, "seed": run.seed,
+                  "code": code_version(), "machine": machine(), "exported_after_stop": True}  # fmt: skip
+        return _finish(folder, run, status)
     try:
         checkpoint = run_checkpoint(folder) if folder.exists() else None
     except CheckpointError as error:  # checkpoints, all damaged: the run fails and its folder is left as it is
@@ -207,7 +212,13 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
               "machine": machine()}  # fmt: skip
     if checkpoint is not None:
         status["resumed_from"] = checkpoint.name
-    if code == 0:
+    return _finish(folder, run, status)
+
+
+def _finish(folder: Path, run: RunSpec, status: dict[str, Any]) -> dict[str, Any]:
+    """A run's last steps: once its training ended well, delete its checkpoints and export its results; then
+    write its status."""
+    if status["state"] == "done":
         for checkpoints in folder.glob("logs/*/*/checkpoints"):
             shutil.rmtree(checkpoints, ignore_errors=True)  # the run is done: its final model is saved
         try:
@@ -216,6 +227,25 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
             status.update(state="failed", reason=f"no results to export: {error!r}")
     _write_status(folder, status)
     return status
+
+
+def finished_model(folder: Path, algo: str, env: str) -> Path | None:
+    """
+    The final model of a run whose training ended, if its folder has one that is whole. The zoo saves it after the
+    last evaluation, so every series the results need is written by then. A damaged one (the run was stopped while
+    saving it) is deleted, so that the run resumes from its checkpoint and saves it again.
+    """
+    import zipfile
+
+    for model in sorted(folder.glob(f"logs/{algo}/{env}_*/{env}.zip")):
+        try:
+            with zipfile.ZipFile(model) as archive:
+                if archive.testzip() is None and {"data", "policy.pth"} <= set(archive.namelist()):
+                    return model
+        except (OSError, zipfile.BadZipFile):
+            pass
+        model.unlink()
+    return None
 
 
 def export_result(folder: Path, algo: str, env: str) -> None:
@@ -395,8 +425,11 @@ def _account(progress: Progress, run: RunSpec, status: dict[str, Any], running: 
     progress.running = running
     if status["state"] == "done":
         progress.done += 1
-        progress.durations.append(status.get("seconds", 0.0))
-        progress.line(f"finished {run.name} in {status.get('seconds', 0):.0f}s")
+        if "seconds" in status:
+            progress.durations.append(status["seconds"])
+            progress.line(f"finished {run.name} in {status['seconds']:.0f}s")
+        else:  # its training had ended before the grid was stopped
+            progress.line(f"finished {run.name}: its training had ended; results exported")
     else:
         progress.failed += 1
         progress.line(f"FAILED {run.name}: see {status.get('log')}")
