@@ -72,6 +72,9 @@ LunarLander-v3:
   exploration_final_eps: 0.1
   policy_kwargs: "dict(net_arch=[256, 256])"
 
+# No entries of the recommended setting (recommended/<env id> in the other files): it puts LayerNorm in the
+# Q-network, which stable_baselines3.DQN's policy does not have. Its DQN arm is --algo dqn --setting recommended.
+
 # The paper's own setting (Chen et al. 2018, section 4.1): Adam, learning rate 1e-5, batch 32, target update
 # every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_steps, a key of
 # sb3-tedqn: it becomes exploration_fraction = 5000 / the run's n_timesteps, -n included),

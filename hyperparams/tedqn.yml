@@ -85,6 +85,86 @@ LunarLander-v3:
   target_decay: 1.0
   target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
 
+# The recommended setting, for a user who will not diagnose their DQN first (--setting recommended): each entry
+# above with LayerNorm in the Q-network's hidden layers (layer_norm: true) and recency weights λ = 0.2
+# (target_decay: 0.2). Selected on seeds 0-9 of five settings and confirmed on fresh seeds 30-39 against DQN
+# and DQN + LayerNorm (docs/recommendation.md).
+recommended/CartPole-v1:
+  n_timesteps: !!float 5e4
+  policy: 'MlpPolicy'
+  learning_rate: !!float 2.3e-3
+  batch_size: 64
+  buffer_size: 100000
+  learning_starts: 1000
+  gamma: 0.99
+  target_update_interval: 100
+  train_freq: 4
+  gradient_steps: 1
+  exploration_fraction: 0.16
+  exploration_final_eps: 0.04
+  layer_norm: true
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  n_targets: 3
+  target_decay: 0.2
+  target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
+
+recommended/MountainCar-v0:
+  n_timesteps: !!float 1.2e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 4e-3
+  batch_size: 128
+  buffer_size: 10000
+  learning_starts: 1000
+  gamma: 0.98
+  target_update_interval: 600
+  train_freq: 16
+  gradient_steps: 8
+  exploration_fraction: 0.2
+  exploration_final_eps: 0.07
+  layer_norm: true
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_targets: 3
+  target_decay: 0.2
+  target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
+
+recommended/Acrobot-v1:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 6.3e-4
+  batch_size: 128
+  buffer_size: 50000
+  learning_starts: 0
+  gamma: 0.99
+  target_update_interval: 250
+  train_freq: 4
+  gradient_steps: -1
+  exploration_fraction: 0.12
+  exploration_final_eps: 0.1
+  layer_norm: true
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_targets: 3
+  target_decay: 0.2
+  target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
+
+recommended/LunarLander-v3:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 6.3e-4
+  batch_size: 128
+  buffer_size: 50000
+  learning_starts: 0
+  gamma: 0.99
+  target_update_interval: 250
+  train_freq: 4
+  gradient_steps: -1
+  exploration_fraction: 0.12
+  exploration_final_eps: 0.1
+  layer_norm: true
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_targets: 3
+  target_decay: 0.2
+  target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
+
 # The paper's own setting (Chen et al. 2018, section 4.1): Adam, learning rate 1e-5, batch 32, target update
 # every 300 steps, epsilon 1 -> 0.01 over the first 5,000 steps (exploration_steps, a key of
 # sb3-tedqn: it becomes exploration_fraction = 5000 / the run's n_timesteps, -n included),

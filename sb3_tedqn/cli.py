@@ -9,8 +9,9 @@ The ``sb3-tedqn`` command (also ``python -m sb3_tedqn``).
     sb3-tedqn diagnose logs/dqn/CartPole-v1_1                           is this DQN unstable? what to run next
 
 Every rl_zoo3 flag of those commands is accepted. Added here: ``--setting NAME`` picks the hyperparameter entry
-``NAME/<env>`` (for example ``--setting paper``) instead of ``<env>``. Without ``-conf``, the hyperparameters
-come from this package's files (``sb3_tedqn/hyperparams/<algo>.yml``), validated before any training starts.
+``NAME/<env>`` (for example ``--setting paper`` or ``--setting recommended``) instead of ``<env>``. Without
+``-conf``, the hyperparameters come from this package's files (``sb3_tedqn/hyperparams/<algo>.yml``), validated
+before any training starts.
 In this command, ``dqn`` is sb3_tedqn.DQN (same maths as SB3's, one code path with TEDQN); ``sb3_dqn`` is
 stable_baselines3.DQN itself.
 """
@@ -31,7 +32,7 @@ from sb3_tedqn.zoo.hyperparams import PACKAGE_KEYS, check_env, entry_name, parse
 OWN_FLAGS = {
     command: f"""sb3-tedqn {command}: rl_zoo3's {zoo} with this package's algorithms ({", ".join(ZOO_ALGOS)}) registered.
 Flags of sb3-tedqn (on top of rl_zoo3's, below):
-  --setting NAME        use the hyperparameter entry NAME/<env> (e.g. paper) instead of <env>{extra}
+  --setting NAME        use the hyperparameter entry NAME/<env> (paper, recommended) instead of <env>{extra}
 Without -conf, hyperparameters come from this package's files, checked (with -params) before training starts.
 """
     for command, zoo, extra in [

@@ -91,6 +91,9 @@ def test_the_rules_give_the_guides_counts_on_the_committed_grids():
     # and on LunarLander-v3 none fell back either (threshold 200; no useful bound, so none is applied)
     for arm in ("dqn", "dqn@layer_norm=true", f"tedqn@{winner}"):
         assert verdicts("LunarLander-v3-adopt-confirm", arm, "LunarLander-v3", np.inf, 200, fresh)[1] == 0
+    # and on Acrobot-v1 with RL Zoo's entry (threshold -100) they fell back on 0 (winner), 0 (DQN + LayerNorm), 1 (DQN)
+    for arm, count in ((f"tedqn@{winner}", 0), ("dqn@layer_norm=true", 0), ("dqn", 1)):
+        assert verdicts("Acrobot-v1-adopt-confirm", arm, "Acrobot-v1", 0.0, -100, fresh)[1] == count
     # and what the command would say of each
     assert diagnosis.verdict([True, False], [False, False]) == "over_bound"
     assert diagnosis.verdict([False, False], [False, True]) == "falls_back"

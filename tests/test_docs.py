@@ -78,3 +78,10 @@ def test_the_guides_picture_is_drawn_from_the_diagnosis_rules(tmp_path):
     for verdict, advice in ADVICE.items():  # each answer's box holds its command, as the rules write it
         shown = text[verdict].split("$ ", 1)[1].replace("\\", "").split()  # the words, without the line break
         assert shown == advice.command("ENV").split(), verdict
+    # and the box for a user who will not diagnose names a setting the hyperparameter files hold for each env
+    from sb3_tedqn.zoo.hyperparams import hyperparams_file, load_entry
+
+    *shown, flag, setting = text["recommended"].split("$ ", 1)[1].replace("\\", "").split()
+    assert shown == ["sb3-tedqn", "train", "--algo", "tedqn", "--env", "ENV"] and flag == "--setting"
+    for env in ("CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3"):
+        assert load_entry(hyperparams_file("tedqn"), env, setting)["target_decay"] == 0.2

@@ -168,7 +168,7 @@ def check_confirmation_table(grid: str, rows: list[list[str]]) -> None:
 def test_the_confirmation_tables_follow_from_their_grids():
     page = (ROOT / "docs" / "recommendation.md").read_text()
     tables = confirmation_tables(page)
-    assert {"CartPole-v1-adopt-confirm", "Acrobot-v1-adopt-p10-confirm"} <= set(tables)
+    assert set(tables) == set(CONFIRMATION.values())  # one table for each of the five settings
     assert set(tables) <= {p.parent.name for p in RESULTS.glob("*-adopt*confirm/pairs.json")}  # each one rendered
     for grid, rows in tables.items():
         check_confirmation_table(grid, rows)
@@ -177,3 +177,49 @@ def test_the_confirmation_tables_follow_from_their_grids():
     swapped = [header, dqn, [layer_norm[0], *winner[1:]], [winner[0], *layer_norm[1:]]]
     with pytest.raises(AssertionError):
         check_confirmation_table("CartPole-v1-adopt-confirm", swapped)
+
+
+CONFIRMATION = {
+    "CartPole-v1": "CartPole-v1-adopt-confirm",
+    "Acrobot-v1 at period 10": "Acrobot-v1-adopt-p10-confirm",
+    "MountainCar-v0": "MountainCar-v0-adopt-confirm",
+    "LunarLander-v3": "LunarLander-v3-adopt-confirm",
+    "Acrobot-v1": "Acrobot-v1-adopt-confirm",
+}
+
+
+def confirmation_intervals(arm: int) -> dict[str, tuple[float, float]]:
+    """The 95% interval of P(arm > DQN), final score, on each confirmation setting; ``arm`` indexes grid.json's
+    algos (0 is DQN): 1 is DQN + LayerNorm, 2 the selected design. Every grid must be complete."""
+    intervals = {}
+    for setting, grid in CONFIRMATION.items():
+        dqn, *arms = json.loads((RESULTS / grid / "grid.json").read_text())["algos"]
+        pairs = json.loads((RESULTS / grid / "pairs.json").read_text())["pairs"]
+        (pair,) = [p for p in pairs if (p["a"], p["b"]) == (arms[arm - 1], dqn)]
+        assert pair["seeds_a"] == pair["seeds_b"] == 10, (grid, arms[arm - 1])
+        intervals[setting] = tuple(pair["ci95"])
+    return intervals
+
+
+def adopt_blind_decision(winner: dict, layer_norm: dict) -> tuple[bool, bool]:
+    """The page's rule: the winner passes if (a) no interval lies wholly below 0.5 and (b) those of CartPole-v1 and
+    Acrobot-v1 at period 10 lie wholly above it; DQN + LayerNorm is advised if no interval lies wholly below 0.5."""
+    no_loss = all(high >= 0.5 for _, high in winner.values())
+    wins = all(winner[setting][0] > 0.5 for setting in ("CartPole-v1", "Acrobot-v1 at period 10"))
+    return no_loss and wins, all(high >= 0.5 for _, high in layer_norm.values())
+
+
+def test_the_adopt_blind_decision_follows_from_the_confirmation():
+    page = (ROOT / "docs" / "recommendation.md").read_text()
+    winner, layer_norm = confirmation_intervals(2), confirmation_intervals(1)
+    passes, layer_norm_advised = adopt_blind_decision(winner, layer_norm)
+    (stated,) = re.findall(r"\*\*Decision, the selected design: (passes|does not pass)\.\*\*", page)
+    (stated_layer_norm,) = re.findall(r"\*\*Decision, DQN \+ LayerNorm: (no supported loss|a supported loss)\.\*\*", page)
+    assert stated == ("passes" if passes else "does not pass")
+    assert stated_layer_norm == ("no supported loss" if layer_norm_advised else "a supported loss")
+    # the product follows: the recommended entries exist only for a design that passed
+    assert ("recommended/CartPole-v1:" in (ROOT / "hyperparams" / "tedqn.yml").read_text()) == passes
+    # controls: one interval wholly below 0.5, or a supported win missing where DQN is unstable, fails the rule
+    assert adopt_blind_decision({**winner, "LunarLander-v3": (0.1, 0.49)}, layer_norm) == (False, layer_norm_advised)
+    assert not adopt_blind_decision({**winner, "CartPole-v1": (0.5, 0.9)}, layer_norm)[0]
+    assert not adopt_blind_decision(winner, {**layer_norm, "MountainCar-v0": (0.0, 0.3)})[1]

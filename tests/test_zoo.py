@@ -9,11 +9,12 @@ from pathlib import Path
 import gymnasium as gym
 import optuna
 import pytest
+import torch as th
 import yaml
 
 from sb3_tedqn import TEDQN
 from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import hyperparams_dir
+from sb3_tedqn.zoo.hyperparams import RECOMMENDED_SETTING, hyperparams_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 ENVS = ["CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3"]
@@ -48,6 +49,19 @@ def test_train_then_enjoy(tmp_path):
     assert list((tmp_path / "runs" / "CartPole-v1" / "TEDQN_1").glob("events.out.tfevents*"))
     out = cli("enjoy", "--algo", "tedqn", "--env", "CartPole-v1", "-f", "logs", "-n", "200", "--no-render", cwd=tmp_path)
     assert "Mean reward" in out.stdout or "Episode Reward" in out.stdout
+
+
+def test_train_with_the_recommended_setting(tmp_path):
+    """`sb3-tedqn train --setting recommended` builds the recommended model: LayerNorm in the Q-network, λ = 0.2."""
+    cli("train", "--algo", "tedqn", "--env", "CartPole-v1", "--setting", "recommended", "--seed", "0", "-n", "600",
+        "-params", "learning_starts:200", cwd=tmp_path)  # fmt: skip
+    model = TEDQN.load(tmp_path / "logs" / "tedqn" / "CartPole-v1_1" / "CartPole-v1.zip", device="cpu")
+    norms = [layer for layer in model.q_net.q_net if isinstance(layer, th.nn.LayerNorm)]
+    assert model.target_decay == 0.2 and model.n_targets == 3 and len(norms) == 2 and model.policy.layer_norm
+    assert model.target_update_interval == 100 and model.batch_size == 64  # the rest: the CartPole-v1 entry
+    result = cli("train", "--algo", "sb3_dqn", "--env", "CartPole-v1", "--setting", "recommended", "-n", "600",
+                 cwd=tmp_path, check=False)  # fmt: skip
+    assert result.returncode != 0 and "recommended/CartPole-v1" in result.stdout + result.stderr
 
 
 def test_atari_through_the_zoo_path(tmp_path):
@@ -209,15 +223,39 @@ def test_baseline_file_may_not_set_fixed_arguments(tmp_path):
 
 def test_every_file_has_every_env_and_shares_all_but_the_ensemble():
     files = {algo: yaml.safe_load(hyperparams_file(algo).read_text()) for algo in ZOO_ALGOS}
-    for env in [*ENVS, "paper/CartPole-v1", "atari", "minatar"]:
-        shared = {algo: {k: v for k, v in entries[env].items() if k not in ENSEMBLE_KEYS} for algo, entries in files.items()}
+    for env in [*ENVS, "paper/CartPole-v1", "atari", "minatar", *(f"recommended/{env}" for env in ENVS)]:
+        # SB3's own DQN has no LayerNorm, so sb3_dqn.yml has no entry of the recommended setting
+        holders = [algo for algo in files if not (env.startswith("recommended/") and algo == "sb3_dqn")]
+        shared = {algo: {k: v for k, v in files[algo][env].items() if k not in ENSEMBLE_KEYS} for algo in holders}
         reference = shared["tedqn"]
         for algo, values in shared.items():
             assert values == reference, (algo, env)
         env_id = {"atari": "PongNoFrameskip-v4", "minatar": "MinAtar/Breakout-v1"}.get(env, env.split("/")[-1])
         setting = env.split("/")[0] if "/" in env else None
-        for algo in ZOO_ALGOS:
+        for algo in holders:
             validate_hyperparams(hyperparams_file(algo), ZOO_ALGOS[algo], env_id, setting)
+
+
+@pytest.mark.parametrize("env", ENVS)
+def test_the_recommended_setting_runs_the_confirmed_arms(env, tmp_path):
+    """`--setting recommended` is exactly what the recommendation page's grids ran on each env: with `tedqn` the
+    selected design, with `dqn` DQN + LayerNorm (the labels and the grid as committed in their grid.json)."""
+    import dataclasses
+    import json
+
+    from sb3_tedqn.compare.grid import GridSpec, run_entry
+
+    results = ROOT / "docs" / "results"
+    _, layer_norm, winner = json.loads((results / "CartPole-v1-adopt-confirm" / "grid.json").read_text())["algos"]
+    spec = json.loads((results / f"{env}-adopt" / "grid.json").read_text())
+    spec.pop("code", None)
+    grid = GridSpec(**{key: tuple(value) if isinstance(value, list) else value for key, value in spec.items()})
+    assert {winner, layer_norm} <= set(grid.algos) and grid.setting is None
+    named = dataclasses.replace(grid, setting=RECOMMENDED_SETTING)
+    for label in (winner, layer_norm):
+        algo = label.partition("@")[0]
+        assert run_entry(named, algo, str(tmp_path)) == run_entry(grid, label, str(tmp_path)), label
+        assert run_entry(named, algo, str(tmp_path)) != run_entry(grid, algo, str(tmp_path))  # control: not the plain entry
 
 
 def test_hyperparams_travel_in_the_wheel(tmp_path):

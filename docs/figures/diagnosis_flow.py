@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from sb3_tedqn.diagnosis import ADVICE
+from sb3_tedqn.zoo.hyperparams import RECOMMENDED_SETTING
 
 OUT = Path(__file__).resolve().parents[1] / "_static" / "diagnosis.png"
 ENV = "ENV"
@@ -29,9 +30,16 @@ def command(verdict: str) -> str:
     return ADVICE[verdict].command(ENV).replace(" -params", " \\\n      -params")
 
 
+def recommended_command() -> str:
+    """The command of the setting to adopt without the diagnosis, over two lines."""
+    return f"sb3-tedqn train --algo tedqn --env {ENV} \\\n      --setting {RECOMMENDED_SETTING}"
+
+
 def labels() -> dict[str, str]:
     """The text of each box of the picture."""
     return {
+        "recommended": "Not going to diagnose? The recommended setting\n"
+        f"(TEDQN, LayerNorm, λ = 0.2)\n$ {recommended_command()}",
         "start": "Your DQN run, saved or to be trained\n$ sb3-tedqn diagnose PATH   (or --env ENV)",
         "values": "1. Does its held-out max Q end above\nthe bound r_max / (1 − γ) on any seed?\n"
         "(shaped reward: values predicted > 2 × returns obtained)",
@@ -60,6 +68,7 @@ def draw(out: Path = OUT) -> Path:
 
     text = labels()
     box(3.2, 5.65, text["start"], START, family="monospace")
+    box(6.6, 5.55, text["recommended"], START, ha="left", family="monospace")
     box(3.2, 4.2, text["values"], QUESTION)
     box(3.2, 2.35, text["score"], QUESTION)
     box(6.6, 4.2, text["over_bound"], ANSWER, ha="left", family="monospace")

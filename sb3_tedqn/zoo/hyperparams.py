@@ -30,6 +30,9 @@ ZOO_KEYS = frozenset(
 # epsilon) for prioritized replay; ``dueling`` (true) for a dueling head; ``layer_norm`` (true) for LayerNorm in the
 # Q-network's hidden layers
 PACKAGE_KEYS = frozenset({"exploration_steps", "per", "dueling", "layer_norm"})
+#: The setting for a user who will not diagnose their DQN first (entries ``recommended/<env id>``, ``--setting
+#: recommended``): LayerNorm in the Q-network for every algorithm but sb3_dqn, and recency weights λ = 0.2 for TEDQN
+RECOMMENDED_SETTING = "recommended"
 # TEDQN arguments a YAML entry must not set (the zoo sets them itself)
 _NOT_FROM_YAML = frozenset({"policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
 
