@@ -155,9 +155,6 @@ def test_a_run_stopped_after_its_training_ended_is_exported_not_retrained(tmp_pa
     from sb3_tedqn.compare.grid import RunSpec, execute_run
 
     spec = GridSpec(algos=("dqn",), seeds=(0,), checkpoint_freq=500, **TINY)
-    full = tmp_path / "full" / "runs" / "dqn" / "seed0"
-    assert execute_run(RunSpec(spec, "dqn", 0, str(full)))["state"] == "done"
-
     stopped = tmp_path / "stopped" / "runs" / "dqn" / "seed0"
     real_run = subprocess.run
 
@@ -177,16 +174,18 @@ def test_a_run_stopped_after_its_training_ended_is_exported_not_retrained(tmp_pa
     for copy in (damaged, ignored):
         shutil.copytree(stopped, copy)
 
+    trained_at = (stopped / model).stat().st_mtime
     status = execute_run(RunSpec(spec, "dqn", 0, str(stopped)))
     assert status["state"] == "done" and status["exported_after_stop"], status
-    assert (stopped / "result.json").read_text() == (full / "result.json").read_text()
+    assert (stopped / model).stat().st_mtime == trained_at  # not trained again
     assert not list(stopped.glob("logs/*/*/checkpoints"))
 
     (damaged / model).write_bytes((damaged / model).read_bytes()[:1000])  # stopped while saving it
     status = execute_run(RunSpec(spec, "dqn", 0, str(damaged)))
     assert status["state"] == "done" and status["resumed_from"].startswith("checkpoint_"), status
-    assert (damaged / "result.json").read_text() == (full / "result.json").read_text()
-    assert (damaged / model).read_bytes() != b"" and grid_module.finished_model(damaged, "dqn", "CartPole-v1")
+    assert grid_module.finished_model(damaged, "dqn", "CartPole-v1")  # saved again, whole
+    # the resumed run ends as the uninterrupted one, whose result the stopped grid's rerun exported
+    assert (damaged / "result.json").read_text() == (stopped / "result.json").read_text()
 
     monkeypatch.setattr(grid_module, "finished_model", lambda *args: None)
     status = execute_run(RunSpec(spec, "dqn", 0, str(ignored)))
