@@ -221,6 +221,18 @@ def test_baseline_file_may_not_set_fixed_arguments(tmp_path):
         validate_hyperparams(path, ZOO_ALGOS["ddqn"], "CartPole-v1")
 
 
+@pytest.mark.parametrize("key, value", [("layer_norm", True), ("dueling", True), ("per", True), ("per", {"alpha": 0.5})])
+def test_sb3_dqn_refuses_this_package_extensions(key, value):
+    """SB3's own DQN would reject LayerNorm and dueling at construction, and would train a prioritized buffer
+    without its weights or updates: all three are refused up front, naming the key and what to use instead."""
+    path = hyperparams_file("sb3_dqn")
+    with pytest.raises(HyperparameterError, match=f"key '{key}'.*use --algo dqn"):
+        validate_hyperparams(path, ZOO_ALGOS["sb3_dqn"], "CartPole-v1", overrides={key: value})
+    # control: off, or on this package's DQN, they pass
+    validate_hyperparams(path, ZOO_ALGOS["sb3_dqn"], "CartPole-v1", overrides={key: False})
+    validate_hyperparams(hyperparams_file("dqn"), ZOO_ALGOS["dqn"], "CartPole-v1", overrides={key: value})
+
+
 def test_every_file_has_every_env_and_shares_all_but_the_ensemble():
     files = {algo: yaml.safe_load(hyperparams_file(algo).read_text()) for algo in ZOO_ALGOS}
     for env in [*ENVS, "paper/CartPole-v1", "atari", "minatar", *(f"recommended/{env}" for env in ENVS)]:
