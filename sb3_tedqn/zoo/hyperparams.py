@@ -33,6 +33,7 @@ PACKAGE_KEYS = frozenset({"exploration_steps", "per", "dueling", "layer_norm"})
 #: The setting for a user who will not diagnose their DQN first (entries ``recommended/<env id>``, ``--setting
 #: recommended``): LayerNorm in the Q-network for every algorithm but sb3_dqn, and recency weights λ = 0.2 for TEDQN
 RECOMMENDED_SETTING = "recommended"
+# the package keys that only its own algorithms can run
 _EXTENSIONS = {"per": "prioritized replay", "dueling": "dueling head", "layer_norm": "LayerNorm option"}
 # TEDQN arguments a YAML entry must not set (the zoo sets them itself)
 _NOT_FROM_YAML = frozenset({"policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
@@ -229,8 +230,9 @@ def validate_hyperparams(
             _check_value(key, value, entry)
         except ValueError as error:
             raise HyperparameterError(f"{where}, key {key!r}: {error}") from error
-        if key in ("per", "dueling", "layer_norm") and value is not False and not issubclass(algo_class, TEDQN):
-            raise HyperparameterError(  # SB3's DQN would reject the policy options, and train PER's buffer uniformly
+        if key in _EXTENSIONS and value is not False and not issubclass(algo_class, TEDQN):
+            # SB3's DQN would reject the policy options, and sample PER's buffer without its weights or updates
+            raise HyperparameterError(
                 f"{where}, key {key!r}: {algo_class.__name__} is not one of this package's algorithms (SB3's own DQN "
                 f"has no {_EXTENSIONS[key]}); use --algo dqn, this package's DQN (the same algorithm, bit for bit), "
                 "to add it"
