@@ -40,7 +40,7 @@ PARTS = (
     ("  clip_grad_norm_", "clip_grad.py", "clip_grad_norm_"),
     ("  clip_grad_norm_", "lean.py", "clip_grad_norm"),
     ("  Adam step", "adam.py", "step"),
-    ("  Adam step", "lean.py", "adam_step"),
+    ("  optimizer step", "lean.py", "foreach_step"),
     ("  logger.record", "logger.py", "record"),
 )
 

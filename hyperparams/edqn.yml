@@ -266,3 +266,46 @@ minatar:
   max_grad_norm: !!float 1e10
   policy_kwargs: "dict(net_arch=[128], features_extractor_class=MinAtarCNN, normalize_images=False, optimizer_class=th.optim.RMSprop, optimizer_kwargs=dict(alpha=0.95, momentum=0.95, eps=0.01, centered=True))"
   target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
+
+# MinAtar at a budget a 2-core CPU affords (--setting minatar-1m, every MinAtar/<Game>-v0|v1): the minatar entry
+# with 1M frames and a gradient step every 4 frames (250,000 gradient steps), as Atari DQN and Dopamine's
+# MinAtar DQN update; the other values unchanged (a target update every 1,000 frames = 250 gradient steps).
+minatar-1m/minatar:
+  n_timesteps: !!float 1e6
+  policy: 'CnnPolicy'
+  learning_rate: !!float 2.5e-4
+  batch_size: 32
+  buffer_size: 100000
+  learning_starts: 5000
+  gamma: 0.99
+  target_update_interval: 1000
+  train_freq: 4
+  gradient_steps: 1
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.1
+  exploration_steps: 105000
+  max_grad_norm: !!float 1e10
+  policy_kwargs: "dict(net_arch=[128], features_extractor_class=MinAtarCNN, normalize_images=False, optimizer_class=th.optim.RMSprop, optimizer_kwargs=dict(alpha=0.95, momentum=0.95, eps=0.01, centered=True))"
+  target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}
+
+# The recommended setting on MinAtar (--setting recommended, every MinAtar/<Game>-v0|v1): the minatar-1m values
+# with LayerNorm in the Q-network's hidden layer (layer_norm: true); the LayerNorm follows the
+# 128-unit layer (the convolution has none).
+recommended/minatar:
+  n_timesteps: !!float 1e6
+  policy: 'CnnPolicy'
+  learning_rate: !!float 2.5e-4
+  batch_size: 32
+  buffer_size: 100000
+  learning_starts: 5000
+  gamma: 0.99
+  target_update_interval: 1000
+  train_freq: 4
+  gradient_steps: 1
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.1
+  exploration_steps: 105000
+  max_grad_norm: !!float 1e10
+  layer_norm: true
+  policy_kwargs: "dict(net_arch=[128], features_extractor_class=MinAtarCNN, normalize_images=False, optimizer_class=th.optim.RMSprop, optimizer_kwargs=dict(alpha=0.95, momentum=0.95, eps=0.01, centered=True))"
+  target_mix: {dqn: 0.3333333333333333, sarsa: 0.3333333333333333, ddqn: 0.3333333333333334}

@@ -9,13 +9,16 @@ falls back to SB3's own call wherever the shortcut's precondition does not hold:
 - **gradient clipping** (``clip_grad_norm_``): torch's foreach computation for one device and dtype, without
   regrouping the gradients at each step;
 - **the Q-network's forward pass** (at each env step's action and in each gradient step): for SB3's plain
-  ``QNetwork`` (a ``FlattenExtractor`` on a non-image Box space, then linear layers, ReLU or Tanh activations and
+  ``QNetwork`` (a ``FlattenExtractor`` on a non-image Box space, or :class:`~sb3_tedqn.minatar.MinAtarCNN` on a
+  Box space whose observations only need a float cast; then linear layers, ReLU or Tanh activations and
   LayerNorms) with no hook registered anywhere, the same torch functions that its modules' ``forward`` methods
   call, without the module calls around them;
 - **zeroing the gradients** and **the loss's mean for the log** (one value, one gradient step per call);
-- **Adam's step**: torch's multi-tensor (foreach) Adam, which on CPU gives the same numbers as the per-parameter
-  loop that torch picks there by default, in a few calls instead of a Python loop over the parameters. Only for
-  ``torch.optim.Adam`` with its default options on CPU tensors; the optimizer's saved state is unchanged.
+- **the optimizer's step**: torch's multi-tensor (foreach) Adam or RMSprop (centered or not, with or without
+  momentum, as the MinAtar baseline uses it), which on CPU give the same numbers as the per-parameter loop that
+  torch picks there by default, in a few calls instead of a Python loop over the parameters. Only for
+  ``torch.optim.Adam`` and ``torch.optim.RMSprop`` with their default implementation options on CPU tensors; the
+  optimizer's saved state is unchanged.
 
 :func:`lean_paths` says which of these a model takes.
 """
@@ -33,8 +36,12 @@ from torch import nn
 from torch.nn import functional as F
 from torch.nn.modules import module as torch_module
 
-#: the options of ``torch.optim.Adam`` under which its foreach step equals its default CPU step
-_ADAM_DEFAULTS = {"foreach": None, "fused": None, "capturable": False, "differentiable": False}
+from sb3_tedqn.minatar import MinAtarCNN
+
+#: the options of ``torch.optim.Adam`` and ``torch.optim.RMSprop`` under which their foreach step equals their
+#: default CPU step (a missing option counts as its default)
+_FOREACH_DEFAULTS = {"foreach": None, "fused": None, "capturable": False, "differentiable": False}
+_FOREACH_OPTIMIZERS = (th.optim.Adam, th.optim.RMSprop)
 
 
 def flat_training_modules(network: nn.Module) -> list[nn.Module] | None:
@@ -61,31 +68,54 @@ _GLOBAL_HOOKS = ("_global_forward_hooks", "_global_forward_pre_hooks", "_global_
 
 class _Plan(NamedTuple):
     network: QNetwork
-    extractor: FlattenExtractor
+    extractor: nn.Module
     flatten: nn.Flatten
     head: nn.Sequential
     layers: tuple[nn.Module, ...]
+    conv: tuple[nn.Conv2d, nn.ReLU] | None  # MinAtarCNN's convolution and its activation; None for FlattenExtractor
+
+
+def _conv_layers(extractor: nn.Module) -> tuple[nn.Conv2d, nn.ReLU, nn.Flatten] | None:
+    """The modules of a ``MinAtarCNN`` that :func:`forward` reads: its Sequential of a zero-padded Conv2d, a ReLU and
+    a Flatten, exactly; None for any other extractor."""
+    if type(extractor) is not MinAtarCNN or type(extractor.conv) is not nn.Sequential or len(extractor.conv) != 3:
+        return None
+    conv, relu, flatten = tuple(extractor.conv)
+    if type(conv) is not nn.Conv2d or type(relu) is not nn.ReLU or type(flatten) is not nn.Flatten:
+        return None
+    if conv.padding_mode != "zeros" or isinstance(conv.padding, str):
+        return None
+    return conv, relu, flatten
 
 
 def _mlp_plan(network: nn.Module) -> _Plan | None:
-    """The modules that :func:`forward` reads, where ``network`` is SB3's ``QNetwork`` exactly, on a flattened
-    non-image Box space, with a head of plain layers (linear, ReLU, Tanh, LayerNorm)."""
-    if type(network) is not QNetwork or type(network.features_extractor) is not FlattenExtractor:
+    """The modules that :func:`forward` reads, where ``network`` is SB3's ``QNetwork`` exactly, with a head of plain
+    layers (linear, ReLU, Tanh, LayerNorm) after a ``FlattenExtractor`` on a non-image Box space, or after a
+    ``MinAtarCNN`` on a Box space whose observations SB3 only casts to float (no division by 255)."""
+    if type(network) is not QNetwork or not isinstance(network.observation_space, spaces.Box):
         return None
-    space, head = network.observation_space, network.q_net
-    if not isinstance(space, spaces.Box) or is_image_space(space) or type(head) is not nn.Sequential:
+    space, head, extractor = network.observation_space, network.q_net, network.features_extractor
+    if type(head) is not nn.Sequential or not all(type(layer) in _LAYERS for layer in head):
         return None
-    flatten = network.features_extractor.flatten
-    layers = tuple(head)
-    if type(flatten) is not nn.Flatten or not all(type(layer) in _LAYERS for layer in layers):
+    if type(extractor) is FlattenExtractor and not is_image_space(space):
+        flatten, conv = extractor.flatten, None
+    elif (conv_layers := _conv_layers(extractor)) is not None and not (network.normalize_images and is_image_space(space)):
+        *conv, flatten = conv_layers  # type: ignore[assignment]
+        conv = tuple(conv)  # type: ignore[assignment]
+    else:
         return None
-    return _Plan(network, network.features_extractor, flatten, head, layers)
+    if type(flatten) is not nn.Flatten:
+        return None
+    return _Plan(network, extractor, flatten, head, tuple(head), conv)  # type: ignore[arg-type]
 
 
 def _plan_holds(plan: _Plan) -> bool:
     """Whether the network still is the plan's modules, with no hook on any of them nor a global one."""
     network = plan.network
-    modules = (network, plan.extractor, plan.flatten, plan.head, *plan.layers)
+    conv = plan.conv or ()
+    modules = (network, plan.extractor, plan.flatten, plan.head, *plan.layers, *conv)
+    if conv and tuple(plan.extractor.conv._modules.values()) != (*conv, plan.flatten):  # type: ignore[union-attr]
+        return False
     return not (
         th.compiler.is_compiling()
         or th._C._get_tracing_state()
@@ -93,21 +123,27 @@ def _plan_holds(plan: _Plan) -> bool:
         or any(getattr(module, name) for module in modules for name in _HOOKS)
         or network.q_net is not plan.head
         or network.features_extractor is not plan.extractor
-        or plan.extractor.flatten is not plan.flatten
+        or (not conv and plan.extractor.flatten is not plan.flatten)
         or tuple(plan.head._modules.values()) != plan.layers
     )
 
 
 def forward(network: nn.Module, obs: th.Tensor) -> th.Tensor:
-    """``network(obs)``, computed by the functions its modules call, where it is SB3's plain MLP ``QNetwork`` (see
+    """``network(obs)``, computed by the functions its modules call, where it is SB3's plain ``QNetwork`` (see
     :func:`_mlp_plan`) and no hook is registered on it or globally; ``network(obs)`` itself otherwise."""
     plan = network.__dict__.get("_lean_plan", False)
     if plan is False:
         plan = network.__dict__["_lean_plan"] = _mlp_plan(network)
     if plan is None or not _plan_holds(plan):
         return network(obs)
-    # BaseModel.extract_features: preprocess_obs of a non-image Box space (a float cast), then nn.Flatten
-    x = obs.float().flatten(plan.flatten.start_dim, plan.flatten.end_dim)
+    # BaseModel.extract_features: preprocess_obs (a float cast), then the extractor: nn.Flatten, or MinAtarCNN's
+    # channels-last to channels-first permutation, nn.Conv2d (its _conv_forward with zero padding), ReLU and nn.Flatten
+    x = obs.float()
+    if plan.conv is not None:
+        conv, relu = plan.conv
+        x = F.conv2d(x.permute(0, 3, 1, 2), conv.weight, conv.bias, conv.stride, conv.padding, conv.dilation, conv.groups)
+        x = F.relu(x, inplace=relu.inplace)
+    x = x.flatten(plan.flatten.start_dim, plan.flatten.end_dim)
     for layer in plan.layers:  # nn.Sequential: each layer's forward, in order
         if type(layer) is nn.Linear:
             x = F.linear(x, layer.weight, layer.bias)
@@ -128,21 +164,22 @@ def predict(policy: nn.Module, obs: th.Tensor, deterministic: bool) -> th.Tensor
 
 
 def lean_optimizer(optimizer: th.optim.Optimizer) -> bool:
-    """Whether the optimizer's step can take torch's foreach Adam: ``torch.optim.Adam`` itself, default options,
-    every parameter a dense floating-point CPU tensor."""
-    if type(optimizer) is not th.optim.Adam:
+    """Whether the optimizer's step can take torch's foreach implementation: ``torch.optim.Adam`` or
+    ``torch.optim.RMSprop`` itself, default implementation options, every parameter a dense floating-point CPU
+    tensor."""
+    if type(optimizer) not in _FOREACH_OPTIMIZERS:
         return False
     for group in optimizer.param_groups:
-        if any(group.get(key, default) != default for key, default in _ADAM_DEFAULTS.items()):
+        if any(group.get(key, default) != default for key, default in _FOREACH_DEFAULTS.items()):
             return False
         if any(p.device.type != "cpu" or p.is_sparse or not p.is_floating_point() for p in group["params"]):
             return False
     return True
 
 
-def adam_step(optimizer: th.optim.Optimizer) -> None:
-    """``optimizer.step()`` through torch's foreach Adam (see :func:`lean_optimizer`); ``foreach`` is put back to
-    None after the step, so the optimizer's state and saved state are what SB3's step leaves."""
+def foreach_step(optimizer: th.optim.Optimizer) -> None:
+    """``optimizer.step()`` through torch's foreach Adam or RMSprop (see :func:`lean_optimizer`); ``foreach`` is put
+    back to None after the step, so the optimizer's state and saved state are what SB3's step leaves."""
     groups = optimizer.param_groups
     for group in groups:
         group["foreach"] = True
@@ -151,6 +188,10 @@ def adam_step(optimizer: th.optim.Optimizer) -> None:
     finally:
         for group in groups:
             group["foreach"] = None
+
+
+#: the earlier name of :func:`foreach_step`, when it took Adam only
+adam_step = foreach_step
 
 
 def zero_grad(optimizer: th.optim.Optimizer) -> None:
@@ -189,10 +230,11 @@ def one_device_and_dtype(parameters: Sequence[th.Tensor]) -> bool:
 
 
 def lean_paths(model: Any) -> dict[str, bool]:
-    """Which lean pieces ``model`` (an sb3_tedqn algorithm) takes: ``forward``, ``modes``, ``clip``, ``adam``."""
+    """Which lean pieces ``model`` (an sb3_tedqn algorithm) takes: ``forward``, ``modes``, ``clip``, ``optimizer``
+    (the foreach step of Adam or RMSprop)."""
     return {
         "forward": _mlp_plan(model.q_net) is not None,
         "modes": model.policy._flat_modes is not None,
         "clip": model._clip_parameters is not None,
-        "adam": lean_optimizer(model.policy.optimizer),
+        "optimizer": lean_optimizer(model.policy.optimizer),
     }

@@ -289,7 +289,7 @@ class TEDQN(ResumableMixin, RolloutMixin):
         if self.check_finite:
             finite.check_gradient_norm(norm, self, self._gradient_step)
         if lean.lean_optimizer(self.policy.optimizer):
-            lean.adam_step(self.policy.optimizer)
+            lean.foreach_step(self.policy.optimizer)
         else:
             self.policy.optimizer.step()
 

@@ -85,15 +85,17 @@ def assert_same_runs(reference, seen_reference, model, seen) -> None:
 def test_lean_dqn_is_sb3_dqn_bit_for_bit(n_envs):
     """Parameters, optimizer state, replay buffer, what a callback reads at each step and the evaluations."""
     reference, seen_reference, model, seen = train_pair(n_envs, 2_400)
-    assert lean_paths(model) == {"modes": True, "clip": True, "adam": True, "forward": True}  # the case takes every lean piece
+    # the case takes every lean piece
+    assert lean_paths(model) == {"modes": True, "clip": True, "optimizer": True, "forward": True}
     assert_same_runs(reference, seen_reference, model, seen)
 
 
 def test_a_case_outside_the_lean_optimizer_takes_torchs_step_and_still_equals_sb3():
-    """RMSprop is not the lean Adam: its step is torch's own, and the run still equals SB3's with RMSprop."""
-    options = dict(policy_kwargs=dict(KWARGS["policy_kwargs"], optimizer_class=th.optim.RMSprop))
+    """AdamW (a subclass of Adam with a step of its own) is not on the lean path: its step is torch's own, and the run
+    still equals SB3's with AdamW."""
+    options = dict(policy_kwargs=dict(KWARGS["policy_kwargs"], optimizer_class=th.optim.AdamW))
     run = train_pair(1, 1_200, sb3_kwargs=options, ours_kwargs=options)
-    assert lean_paths(run[2]) == {"modes": True, "clip": True, "adam": False, "forward": True}
+    assert lean_paths(run[2]) == {"modes": True, "clip": True, "optimizer": False, "forward": True}
     assert_same_runs(*run)
 
 
@@ -125,16 +127,26 @@ def test_clip_grad_norm_is_torchs():
         assert all(th.equal(a.grad, b.grad) for a, b in zip(params, twins, strict=True))
 
 
-def test_adam_step_is_torchs_default_step():
-    """Torch's foreach Adam gives the numbers of its default CPU step, and leaves the optimizer's options as SB3's."""
+@pytest.mark.parametrize(
+    "make_optimizer",
+    [
+        lambda params: th.optim.Adam(params, lr=1e-3),
+        lambda params: th.optim.RMSprop(params, lr=1e-3, alpha=0.95, momentum=0.95, eps=0.01, centered=True),
+        lambda params: th.optim.RMSprop(params, lr=1e-3),
+    ],
+    ids=["adam", "rmsprop_centered_momentum", "rmsprop"],
+)
+def test_foreach_step_is_torchs_default_step(make_optimizer):
+    """Torch's foreach Adam and RMSprop give the numbers of their default CPU step, and leave the optimizer's options
+    as SB3's."""
     th.manual_seed(0)
     net = nn.Sequential(nn.Linear(4, 64), nn.ReLU(), nn.Linear(64, 64), nn.ReLU(), nn.Linear(64, 2))
     twin = copy.deepcopy(net)
-    opt, opt_twin = th.optim.Adam(net.parameters(), lr=1e-3), th.optim.Adam(twin.parameters(), lr=1e-3)
+    opt, opt_twin = make_optimizer(net.parameters()), make_optimizer(twin.parameters())
     assert lean.lean_optimizer(opt_twin)
     for _ in range(300):
         x, y = th.randn(32, 4) * 5, th.randn(32, 2)
-        for network, optimizer, step in ((net, opt, lambda o: o.step()), (twin, opt_twin, lean.adam_step)):
+        for network, optimizer, step in ((net, opt, lambda o: o.step()), (twin, opt_twin, lean.foreach_step)):
             optimizer.zero_grad()
             ((network(x) - y) ** 2).mean().backward()
             step(optimizer)
@@ -143,15 +155,31 @@ def test_adam_step_is_torchs_default_step():
     assert opt_twin.param_groups[0]["foreach"] is None
 
 
+def test_the_step_comparison_catches_a_different_step():
+    """Control: RMSprop's step against its own foreach step with another eps differs after one step."""
+    th.manual_seed(0)
+    net = nn.Linear(4, 2)
+    twin = copy.deepcopy(net)
+    opt, opt_twin = th.optim.RMSprop(net.parameters(), eps=0.01), th.optim.RMSprop(twin.parameters(), eps=0.0100001)
+    for network, optimizer, step in ((net, opt, lambda o: o.step()), (twin, opt_twin, lean.foreach_step)):
+        (network(th.ones(8, 4)) ** 2).mean().backward()
+        step(optimizer)
+    assert not all(th.equal(a, b) for a, b in zip(net.parameters(), twin.parameters(), strict=True))
+
+
 @pytest.mark.parametrize(
     "options",
     [dict(foreach=False), dict(foreach=True), dict(fused=True), dict(capturable=True), dict(amsgrad=False, foreach=None)],
 )
-def test_lean_optimizer_only_for_adam_with_default_options(options):
+def test_lean_optimizer_only_for_adam_and_rmsprop_with_default_options(options):
     params = [nn.Parameter(th.randn(3))]
     default_options = options == dict(amsgrad=False, foreach=None)
     assert lean.lean_optimizer(th.optim.Adam(params, **options)) is default_options
+    rmsprop_options = {k: v for k, v in options.items() if k not in ("amsgrad", "fused")}
+    if "fused" not in options:  # RMSprop has no fused option
+        assert lean.lean_optimizer(th.optim.RMSprop(params, **rmsprop_options)) is default_options
     assert not lean.lean_optimizer(th.optim.AdamW(params))  # a subclass of Adam: its own step
+    assert not lean.lean_optimizer(th.optim.SGD(params, lr=0.1))
 
 
 def test_zero_grad_sets_every_gradient_to_none():
@@ -274,3 +302,92 @@ def test_networks_outside_the_plan_take_their_own_forward(case):
     else:
         model = TEDQN("MultiInputPolicy", DictObsEnv(), n_targets=1, buffer_size=100)
     assert not lean_paths(model)["forward"]
+
+
+MINATAR_KWARGS = dict(
+    learning_starts=300,
+    target_update_interval=200,
+    train_freq=4,
+    gradient_steps=1,
+    batch_size=32,
+    buffer_size=2_000,
+    exploration_fraction=0.3,
+    max_grad_norm=1e10,  # the MinAtar entry's: no clipping
+    seed=5,
+)
+
+
+def minatar_policy_kwargs(layer_norm: bool = False) -> dict:
+    from sb3_tedqn.minatar import MinAtarCNN
+
+    rmsprop = dict(alpha=0.95, momentum=0.95, eps=0.01, centered=True)
+    kwargs = dict(net_arch=[128], features_extractor_class=MinAtarCNN, normalize_images=False,
+                  optimizer_class=th.optim.RMSprop, optimizer_kwargs=rmsprop)  # fmt: skip
+    return dict(kwargs, layer_norm=True) if layer_norm else kwargs
+
+
+def minatar_env():
+    import gymnasium as gym
+
+    from sb3_tedqn.minatar import register_minatar_envs
+
+    assert register_minatar_envs()
+    return make_vec_env(lambda: gym.make("MinAtar/Breakout-v1"), n_envs=1, seed=2)
+
+
+@pytest.mark.parametrize("ours", ["dqn", "tedqn_k1"])
+def test_k1_on_minatar_cnn_is_sb3_dqn_bit_for_bit(ours):
+    """CnnPolicy with MinAtarCNN and the MinAtar baseline's centered RMSprop: parameters, optimizer state, replay
+    buffer, what a callback reads at each step and a greedy evaluation, the same as SB3's DQN, on the lean path."""
+    reference = SB3DQN("CnnPolicy", minatar_env(), policy_kwargs=minatar_policy_kwargs(), **MINATAR_KWARGS)
+    seen_reference = LocalsReader()
+    reference.learn(1_500, callback=seen_reference)
+    cls_kwargs = dict(n_targets=1, target_mix={"dqn": 1.0}) if ours == "tedqn_k1" else {}
+    cls = TEDQN if ours == "tedqn_k1" else DQN
+    model = cls("CnnPolicy", minatar_env(), policy_kwargs=minatar_policy_kwargs(), **cls_kwargs, **MINATAR_KWARGS)
+    seen = LocalsReader()
+    model.learn(1_500, callback=seen)
+    assert lean_paths(model) == {"modes": True, "clip": True, "optimizer": True, "forward": True}
+    assert model._n_updates == reference._n_updates > 0
+    for name in ("q_net", "q_net_target"):
+        state_a, state_b = getattr(reference, name).state_dict(), getattr(model, name).state_dict()
+        assert state_a.keys() == state_b.keys() and all(th.equal(state_a[k], state_b[k]) for k in state_a), name
+    for state_a, state_b in zip(reference.policy.optimizer.state_dict()["state"].values(),
+                                model.policy.optimizer.state_dict()["state"].values(), strict=True):  # fmt: skip
+        assert all(th.equal(state_a[k], state_b[k]) for k in state_a)
+    for field in ("observations", "actions", "rewards", "dones"):
+        assert np.array_equal(getattr(reference.replay_buffer, field), getattr(model.replay_buffer, field)), field
+    assert seen.seen == seen_reference.seen
+    evaluations = [evaluate_policy(m, minatar_env(), n_eval_episodes=2, deterministic=True) for m in (reference, model)]
+    assert evaluations[0] == evaluations[1]
+
+
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_forward_is_the_modules_forward_on_minatar_cnn(layer_norm):
+    """MinAtarCNN's lean pass: the same outputs and gradients as calling the network, on MinAtar's 0/1 frames."""
+    policy_kwargs = minatar_policy_kwargs(layer_norm)
+    model = TEDQN("CnnPolicy", minatar_env(), n_targets=1, buffer_size=100, policy_kwargs=policy_kwargs, seed=0)
+    net = model.q_net
+    assert lean_paths(model)["forward"]
+    obs = th.rand(32, 10, 10, 4) > 0.7  # MinAtar's observations are booleans, channels last
+    expected = net(obs)
+    (expected**2).sum().backward()
+    expected_grads = [p.grad.clone() for p in net.parameters()]
+    net.zero_grad()
+    got = lean.forward(net, obs)
+    (got**2).sum().backward()
+    assert th.equal(expected, got)
+    assert all(th.equal(a, p.grad) for a, p in zip(expected_grads, net.parameters(), strict=True))
+
+
+def test_a_changed_minatar_cnn_takes_its_own_forward():
+    """Control: a MinAtarCNN whose convolution pads by reflection, or whose activation was replaced after the plan
+    was made, takes the module call (the lean pass would compute another function)."""
+    model = TEDQN("CnnPolicy", minatar_env(), n_targets=1, buffer_size=100, policy_kwargs=minatar_policy_kwargs(), seed=0)
+    obs = th.rand(4, 10, 10, 4) > 0.5
+    lean.forward(model.q_net, obs)  # the plan is made
+    model.q_net.features_extractor.conv[1] = nn.Tanh()
+    assert th.equal(lean.forward(model.q_net, obs), model.q_net(obs))
+    other = TEDQN("CnnPolicy", minatar_env(), n_targets=1, buffer_size=100, policy_kwargs=minatar_policy_kwargs(), seed=0)
+    other.q_net.features_extractor.conv[0].padding_mode = "reflect"
+    assert not lean_paths(other)["forward"]

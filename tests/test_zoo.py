@@ -235,14 +235,15 @@ def test_sb3_dqn_refuses_this_package_extensions(key, value):
 
 def test_every_file_has_every_env_and_shares_all_but_the_ensemble():
     files = {algo: yaml.safe_load(hyperparams_file(algo).read_text()) for algo in ZOO_ALGOS}
-    for env in [*ENVS, "paper/CartPole-v1", "atari", "minatar", *(f"recommended/{env}" for env in ENVS)]:
+    recommended = [*(f"recommended/{env}" for env in ENVS), "recommended/minatar"]
+    for env in [*ENVS, "paper/CartPole-v1", "atari", "minatar", "minatar-1m/minatar", *recommended]:
         # SB3's own DQN has no LayerNorm, so sb3_dqn.yml has no entry of the recommended setting
         holders = [algo for algo in files if not (env.startswith("recommended/") and algo == "sb3_dqn")]
         shared = {algo: {k: v for k, v in files[algo][env].items() if k not in ENSEMBLE_KEYS} for algo in holders}
         reference = shared["tedqn"]
         for algo, values in shared.items():
             assert values == reference, (algo, env)
-        env_id = {"atari": "PongNoFrameskip-v4", "minatar": "MinAtar/Breakout-v1"}.get(env, env.split("/")[-1])
+        env_id = {"atari": "PongNoFrameskip-v4", "minatar": "MinAtar/Breakout-v1"}.get(env.split("/")[-1], env.split("/")[-1])
         setting = env.split("/")[0] if "/" in env else None
         for algo in holders:
             validate_hyperparams(hyperparams_file(algo), ZOO_ALGOS[algo], env_id, setting)
@@ -268,6 +269,23 @@ def test_the_recommended_setting_runs_the_confirmed_arms(env, tmp_path):
         algo = label.partition("@")[0]
         assert run_entry(named, algo, str(tmp_path)) == run_entry(grid, label, str(tmp_path)), label
         assert run_entry(named, algo, str(tmp_path)) != run_entry(grid, algo, str(tmp_path))  # control: not the plain entry
+
+
+@pytest.mark.parametrize("game", ["Asterix", "Breakout", "Freeway", "Seaquest", "SpaceInvaders"])
+def test_minatar_settings_resolve_for_every_game(game, tmp_path):
+    """`--setting minatar-1m` and `--setting recommended` find the shared MinAtar entries for every game; the
+    recommended entry is the study's recommended arm, tedqn@layer_norm=true,target_decay=0.2 on minatar-1m, and with
+    `dqn` its DQN + LayerNorm arm."""
+    from sb3_tedqn.compare.grid import GridSpec, run_entry
+
+    env_id = f"MinAtar/{game}-v1"
+    study = GridSpec(algos=("dqn",), seeds=(0,), env=env_id, setting="minatar-1m")
+    recommended = GridSpec(algos=("dqn",), seeds=(0,), env=env_id, setting=RECOMMENDED_SETTING)
+    for arm, algo in (("tedqn@layer_norm=true,target_decay=0.2", "tedqn"), ("dqn@layer_norm=true", "dqn")):
+        assert run_entry(recommended, algo, str(tmp_path)) == run_entry(study, arm, str(tmp_path)), arm
+        assert run_entry(recommended, algo, str(tmp_path)) != run_entry(study, algo, str(tmp_path))  # control
+    entry = run_entry(study, "dqn", str(tmp_path))
+    assert entry["train_freq"] == 4 and entry["n_timesteps"] == 1_000_000
 
 
 def test_hyperparams_travel_in_the_wheel(tmp_path):

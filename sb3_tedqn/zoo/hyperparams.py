@@ -95,15 +95,16 @@ def check_env(env_id: str, algo_class: type[Any], argument: str = "--env") -> No
 
 
 def load_entry(path: Path | str, env_id: str, setting: str | None = None) -> dict[str, Any]:
-    """The entry of ``env_id`` (or ``<setting>/<env_id>``); an Atari game without its own entry gets ``atari``."""
+    """The entry of ``env_id`` (or ``<setting>/<env_id>``); an Atari game without its own entry gets ``atari``, and a
+    MinAtar game ``minatar`` (or ``<setting>/minatar``)."""
     with open(path) as file:
         entries = yaml.safe_load(file) or {}
     name = entry_name(env_id, setting)
-    if name not in entries and setting is None:
-        if "atari" in entries and is_atari(env_id):
+    if name not in entries:
+        if setting is None and "atari" in entries and is_atari(env_id):
             name = "atari"  # as rl_zoo3 does
-        elif "minatar" in entries and env_id.startswith("MinAtar/"):
-            name = "minatar"  # every MinAtar game shares the MinAtar baseline's values
+        elif env_id.startswith("MinAtar/") and entry_name("minatar", setting) in entries:
+            name = entry_name("minatar", setting)  # every MinAtar game shares the MinAtar baseline's values
     if name not in entries:
         available = ", ".join(sorted(entries))
         raise HyperparameterError(f"{path}: no entry {name!r} (entries: {available})")
