@@ -288,6 +288,21 @@ def test_minatar_settings_resolve_for_every_game(game, tmp_path):
     assert entry["train_freq"] == 4 and entry["n_timesteps"] == 1_000_000
 
 
+def test_compare_checks_a_minatar_game_in_a_fresh_process():
+    """`sb3-tedqn compare --env MinAtar/...` validates the env before anything else imports MinAtar (a process
+    where nothing has registered its envs, as in a user's shell); an unknown id still fails (control)."""
+    code = (
+        "import sys\n"
+        "from sb3_tedqn.zoo.hyperparams import HyperparameterError, check_env\n"
+        "from sb3_tedqn import TEDQN\n"
+        "check_env('MinAtar/Seaquest-v1', TEDQN)\n"
+        "try:\n    check_env('MinAtar/Pong-v1', TEDQN)\nexcept HyperparameterError as error:\n    print(error)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=False)
+    assert done.returncode == 0, done.stderr
+    assert "'MinAtar/Pong-v1': not a registered Gymnasium env" in done.stdout
+
+
 def test_hyperparams_travel_in_the_wheel(tmp_path):
     command = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(ROOT)]
     subprocess.run(command, check=True, capture_output=True)

@@ -78,6 +78,9 @@ def check_env(env_id: str, algo_class: type[Any], argument: str = "--env") -> No
     import rl_zoo3.import_envs  # noqa: F401  (the envs rl_zoo3 registers: ALE, MiniGrid, ... where installed)
     from gymnasium import spaces
 
+    from sb3_tedqn.minatar import register_minatar_envs
+
+    register_minatar_envs()  # where MinAtar is installed (its package does not register its envs with gymnasium)
     if env_id not in gym.envs.registry:
         close = difflib.get_close_matches(env_id, list(gym.envs.registry), n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
