@@ -11,7 +11,7 @@ Every ``eval_freq`` calls it logs, with the online network:
   G_t = Σ_k γ^k r_{t+k}; ``eval/overestimation`` is their difference (positive: the values are too high).
 
 Against the bound on true values, max(r_max, 0) / (1 − γ) (``value_bound``, or else from the largest reward the
-replay buffer holds, where the rewards take a few distinct values; see ``sb3_tedqn.diagnosis``), it also logs
+replay buffer holds, where the rewards take a few distinct values; see ``sb3_tedqn.instability``), it also logs
 ``eval/value_bound`` and ``eval/over_bound`` (1 when the held-out max Q is above the bound, else 0), and warns once,
 naming the step and what to try, when the held-out max Q first passes it.
 
@@ -32,7 +32,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_tedqn import diagnosis
+from sb3_tedqn import instability
 
 
 class ValuesOverBoundWarning(UserWarning):
@@ -111,23 +111,23 @@ class QDiagnosticCallback(BaseCallback):
                 np.savez(os.path.join(self.log_path, "q_diagnostic.npz"), **arrays)
         return True
 
-    def bound(self) -> diagnosis.Bound | None:
+    def bound(self) -> instability.Bound | None:
         """The bound on true values: given, or from the largest reward the replay buffer holds (None: no useful one)."""
         gamma = float(getattr(self.model, "gamma", 0.99))
         if self.value_bound is not None:
-            return diagnosis.Bound(float(self.value_bound), float(self.value_bound) * (1 - gamma), "value_bound")
+            return instability.Bound(float(self.value_bound), float(self.value_bound) * (1 - gamma), "value_bound")
         buffer = getattr(self.model, "replay_buffer", None)
         rewards = getattr(buffer, "rewards", None)
         if rewards is None:
             return None
         held = buffer.buffer_size if buffer.full else buffer.pos  # type: ignore[union-attr]
-        return diagnosis.bound_from_rewards(rewards[:held], gamma)
+        return instability.bound_from_rewards(rewards[:held], gamma)
 
     def _check_bound(self, heldout_q: float) -> None:
         bound = self.bound()
         if bound is None:
             return
-        over = diagnosis.over_bound(heldout_q, bound)
+        over = instability.over_bound(heldout_q, bound)
         self.logger.record("eval/value_bound", bound.value)
         self.logger.record("eval/over_bound", int(over))
         if over and self.warn and self.warned_at is None:
@@ -136,7 +136,7 @@ class QDiagnosticCallback(BaseCallback):
             if getattr(self.model, "n_targets", 1) > 1:  # an ensemble already: the guide's last row
                 what = "The ensemble did not hold them: slow the target updates (a larger target_update_interval)."
             else:
-                advice = diagnosis.ADVICE["over_bound"]
+                advice = instability.ADVICE["over_bound"]
                 what = f"{advice.sentence} Next: {advice.command(env_id)}"
             warnings.warn(
                 f"At step {self.num_timesteps} the held-out max Q ({heldout_q:.1f}) passed the bound on true values "

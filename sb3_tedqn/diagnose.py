@@ -11,10 +11,11 @@ max(r_max, 0) / (1 - gamma), with r_max from ``--r-max`` or else the largest rew
 have no useful maximum (a shaped reward) it says so and judges the overestimation gap instead. It reads the run's
 ``evaluations.npz`` for a fall-back: the threshold reached, then the floor (a random policy's score) again. Files
 saved by SB3's own DQN are read as they are. It ends with the guide's advice and the command to run next;
-``--json`` prints the same as JSON. The rules are those of ``sb3_tedqn.diagnosis``.
+``--json`` prints the same as JSON. The rules are those of ``sb3_tedqn.instability``.
 """
 
 import argparse
+import dataclasses
 import json
 import sys
 import zipfile
@@ -25,7 +26,7 @@ from typing import Any, NoReturn
 import numpy as np
 import yaml
 
-from sb3_tedqn import diagnosis
+from sb3_tedqn import instability
 
 HELDOUT_SEED, N_HELDOUT, N_EPISODES = 12_345, 512, 5
 
@@ -103,20 +104,97 @@ def env_of(model_file: Path, given: str | None) -> str:
     raise DiagnoseError(f"{model_file}: which env was it trained on? Give --env ENV")
 
 
-def load_model(model_file: Path, env_id: str) -> Any:
-    """The saved model, read by the class that wrote it: SB3's own DQN or this package's algorithms."""
+#: what SB3 1.x files pickled with code this Python cannot read: replaced as SB3's ``custom_objects`` allows (the
+#: schedules only matter to training, not to a diagnosis)
+_SCHEDULES = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "exploration_schedule": lambda _: 0.0}
+
+
+def _env_spaces(env_id: str) -> tuple[Any, Any]:
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    try:
+        return env.observation_space, env.action_space
+    finally:
+        env.close()
+
+
+def _describe(observation_space: Any, action_space: Any) -> str:
     from gymnasium import spaces
+
+    actions = f"{action_space.n} actions" if isinstance(action_space, spaces.Discrete) else f"actions {action_space}"
+    return f"observations of shape {getattr(observation_space, 'shape', observation_space)}, {actions}"
+
+
+def _read_data(model_file: Path, env_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(the file's saved data, the ``custom_objects`` needed to load it). A file whose spaces cannot be unpickled
+    here (SB3 1.x files pickled them with ``gym``, which gymnasium replaced) gets ``--env``'s spaces instead."""
     from stable_baselines3.common.save_util import load_from_zip_file
 
+    unreadable = f"{model_file}: not a readable SB3 model file"
+    custom: dict[str, Any] = {}
     try:
         data, _, _ = load_from_zip_file(model_file, device="cpu", load_data=True)
     except (zipfile.BadZipFile, ValueError, KeyError, EOFError, OSError) as error:
-        raise DiagnoseError(f"{model_file}: not a readable SB3 model file ({type(error).__name__}: {error})") from None
+        raise DiagnoseError(f"{unreadable} ({type(error).__name__}: {error})") from None
+    except Exception as error:  # (an object pickled with code this Python cannot import or read)
+        observation_space, action_space = _env_spaces(env_id)
+        custom = {"observation_space": observation_space, "action_space": action_space, **_SCHEDULES}
+        try:
+            data, _, _ = load_from_zip_file(model_file, device="cpu", load_data=True, custom_objects=custom)
+        except Exception as again:
+            raise DiagnoseError(
+                f"{unreadable}: its saved data cannot be read here ({type(error).__name__}: {error}; with --env "
+                f"{env_id}'s spaces in its place: {type(again).__name__}: {again})"
+            ) from None
     if not data or "policy_class" not in data:
-        raise DiagnoseError(f"{model_file}: not a readable SB3 model file (no saved data)")
+        raise DiagnoseError(f"{unreadable} (no saved data)")
+    return data, custom
+
+
+def run_kind(model: Any) -> instability.RunKind:
+    """What made the run, read from the loaded model: SB3's DQN, or this package's class with its settings."""
+    from stable_baselines3 import DQN as SB3DQN
+
+    from sb3_tedqn import TEDQN
+    from sb3_tedqn.tedqn import DEFAULT_TARGET_MIX
+
+    if not isinstance(model, TEDQN):
+        name = "stable_baselines3.DQN" if type(model) is SB3DQN else type(model).__name__
+        return instability.RunKind("sb3_dqn", f"DQN ({name})")
+    # which class of the family the arguments make (the file is loaded as TEDQN, whichever class saved it)
+    mix = {k: float(v) for k, v in dict(model.target_mix).items() if float(v) > 0}
+    k = int(model.n_targets)
+    decay = None if callable(model.target_decay) else float(model.target_decay)  # a schedule of λ: no fixed value
+    single = next(iter(mix)) if len(mix) == 1 else None
+    if k == 1:
+        algo = {"dqn": "dqn", "ddqn": "ddqn", "sarsa": "dsn"}.get(single or "", "edqn")
+    else:
+        algo = "adqn" if single == "dqn" and decay == 1.0 else "tedqn"
+    layer_norm = bool(getattr(model.policy, "layer_norm", False))
+    ln = " + LayerNorm" if layer_norm else ""
+    if algo != "tedqn":
+        name = {"dqn": "DQN", "ddqn": "DDQN", "dsn": "DSN", "edqn": "EDQN", "adqn": f"ADQN (K = {k})"}[algo]
+        return instability.RunKind(algo, f"{name}{ln}", layer_norm=layer_norm)
+    default = dict(DEFAULT_TARGET_MIX)
+    same_mix = mix.keys() == default.keys() and all(abs(mix[key] - default[key]) < 1e-9 for key in mix)
+    recommended = layer_norm and k == 3 and decay == 0.2 and same_mix
+    what = f"TEDQN (K = {k}, λ = {'scheduled' if decay is None else f'{decay:g}'}{', LayerNorm' if layer_norm else ''}"
+    what += ": the recommended setting)" if recommended else ")"
+    return instability.RunKind("tedqn", what, layer_norm=layer_norm, recommended=recommended)
+
+
+def load_model(model_file: Path, env_id: str) -> Any:
+    """The saved model, read by the class that wrote it: SB3's own DQN or this package's algorithms. A file saved
+    by SB3 1.x (its spaces pickled with ``gym``) is read with ``--env``'s spaces, as SB3's ``custom_objects``
+    allows; a file whose spaces or parameters do not fit ``--env`` is refused in one line."""
+    from gymnasium import spaces
+
+    check_env_id(env_id)
+    data, custom = _read_data(model_file, env_id)
     policy_class = data["policy_class"]
     action_space = data.get("action_space")
-    if action_space is not None and not isinstance(action_space, spaces.Discrete):
+    if not custom and action_space is not None and not isinstance(action_space, spaces.Discrete):
         raise DiagnoseError(
             f"{model_file}: its action space is {action_space}; the diagnosis reads Q-values, one per discrete "
             "action (DQN and its family), and this model has a continuous or non-discrete action space"
@@ -133,11 +211,28 @@ def load_model(model_file: Path, env_id: str) -> Any:
             f"{model_file}: a {name} model, not a DQN's (actor-critic files of PPO, A2C, SAC and the like have no "
             "Q-network to diagnose)"
         )
-    check_env_id(env_id)
+    env_spaces = _env_spaces(env_id)
+    file_spaces = (data.get("observation_space"), action_space)
+    if not isinstance(env_spaces[1], spaces.Discrete):
+        raise DiagnoseError(f"{model_file}: --env {env_id} has {_describe(*env_spaces)}; a DQN's file needs an env "
+                            "with discrete actions (give the env the model was trained on)")  # fmt: skip
+    if not custom and (
+        getattr(file_spaces[0], "shape", None) != env_spaces[0].shape or getattr(file_spaces[1], "n", None) != env_spaces[1].n
+    ):
+        raise DiagnoseError(
+            f"{model_file}: its spaces ({_describe(*file_spaces)}) are not --env {env_id}'s ({_describe(*env_spaces)})"
+        )
     algo = TEDQN if issubclass(policy_class, TEDQNPolicy) else SB3DQN
     try:
-        return algo.load(model_file, device="cpu")
-    except Exception as error:  # a damaged archive entry, a missing parameter, ...
+        return algo.load(model_file, device="cpu", custom_objects=custom or None)
+    except RuntimeError as error:  # the parameters' shapes: a network for other spaces than --env's
+        if custom and "size mismatch" in str(error):
+            raise DiagnoseError(
+                f"{model_file}: its network does not fit --env {env_id}'s spaces ({_describe(*env_spaces)}): give "
+                "the env the model was trained on"
+            ) from None
+        raise DiagnoseError(f"{model_file}: could not be loaded ({type(error).__name__}: {error})") from None
+    except Exception as error:  # (a damaged archive entry, a missing parameter, ...)
         raise DiagnoseError(f"{model_file}: could not be loaded ({type(error).__name__}: {error})") from None
 
 
@@ -170,6 +265,7 @@ def diagnose_model(model_file: Path, env_id: str, r_max: float | None, threshold
     from sb3_tedqn.callbacks import greedy_episodes, heldout_states, max_q
 
     model = load_model(model_file, env_id)
+    kind = run_kind(model)
     env = gym.make(env_id)
     if env.observation_space.shape != model.observation_space.shape:
         raise DiagnoseError(f"{model_file}: its observations {model.observation_space} are not {env_id}'s")
@@ -178,21 +274,22 @@ def diagnose_model(model_file: Path, env_id: str, r_max: float | None, threshold
     heldout = float(max_q(model.policy, states).mean())
     predicted, actual, received = greedy_episodes(model, env, N_EPISODES, HELDOUT_SEED + 1, gamma)
     rewards = np.concatenate([seen, received])
-    bound: diagnosis.Bound | None
+    bound: instability.Bound | None
     if r_max is not None:
-        bound = diagnosis.value_bound(r_max, gamma, "--r-max")
+        bound = instability.value_bound(r_max, gamma, "--r-max")
     else:
-        bound = diagnosis.bound_from_rewards(rewards, gamma)
+        bound = instability.bound_from_rewards(rewards, gamma)
     result: dict[str, Any] = {"model": str(model_file), "env": env_id, "gamma": gamma, "heldout_q": heldout}
+    result["run"] = dataclasses.asdict(kind)
     if bound is not None:
         result.update(bound=bound.value, r_max=bound.r_max, bound_source=bound.source)
-        result["over"] = diagnosis.over_bound(heldout, bound)
+        result["over"] = instability.over_bound(heldout, bound)
     else:
         gap = float(np.mean(predicted) - np.mean(actual))
         result.update(bound=None, bound_source=f"none: the rewards take {np.unique(rewards).size} distinct values "
                       "(a shaped reward has no useful maximum); the overestimation gap is judged instead")  # fmt: skip
         result.update(predicted_q=float(np.mean(predicted)), discounted_return=float(np.mean(actual)), gap=gap)
-        result["over"] = diagnosis.overestimating(float(np.mean(predicted)), float(np.mean(actual)))
+        result["over"] = instability.overestimating(float(np.mean(predicted)), float(np.mean(actual)))
     if threshold is None:
         threshold = env.spec.reward_threshold if env.spec is not None else None
     scores = _scores(model_file.parent)
@@ -204,8 +301,8 @@ def diagnose_model(model_file: Path, env_id: str, r_max: float | None, threshold
         result["fell_back"] = None
         result["fell_back_note"] = "the env has no reward_threshold: give --threshold to check a fall-back"
     else:
-        floor = diagnosis.random_policy_score(env_id)
-        result.update(floor=floor, scores=scores, fell_back=diagnosis.fell_back(scores, threshold, floor))
+        floor = instability.random_policy_score(env_id)
+        result.update(floor=floor, scores=scores, fell_back=instability.fell_back(scores, threshold, floor))
         result["reached"] = max(scores) >= threshold
     env.close()
     return result
@@ -215,13 +312,18 @@ def diagnose_model(model_file: Path, env_id: str, r_max: float | None, threshold
 
 
 def advice_of(runs: Sequence[dict[str, Any]], env_id: str) -> dict[str, Any]:
-    verdict = diagnosis.verdict([r["over"] for r in runs], [r.get("fell_back") for r in runs])
-    advice = diagnosis.ADVICE[verdict]
-    sentence = advice.sentence
+    kinds = {json.dumps(r["run"], sort_keys=True) for r in runs}
+    if len(kinds) > 1:
+        described = sorted({r["run"]["description"] for r in runs})
+        raise DiagnoseError(f"runs of several algorithms or settings ({'; '.join(described)}): diagnose each apart")
+    kind = instability.RunKind(**runs[0]["run"])
+    verdict = instability.verdict([r["over"] for r in runs], [r.get("fell_back") for r in runs])
+    sentence, command = instability.advice_for(verdict, kind, env_id)
     if verdict == "stable" and not any(r.get("reached") for r in runs):
         sentence = ("No run reached the threshold, so this says only that the values stayed under the bound (a "
                     "longer run, such as the entry's full budget, tells more). " + sentence)  # fmt: skip
-    return {"verdict": verdict, "advice": sentence, "guide_row": advice.row, "next": advice.command(env_id)}
+    guide_row = instability.ADVICE[verdict].row if kind.is_dqn else None
+    return {"verdict": verdict, "run": kind.description, "advice": sentence, "guide_row": guide_row, "next": command}
 
 
 def run_line(run: dict[str, Any]) -> str:
@@ -251,6 +353,7 @@ def report(runs: list[dict[str, Any]], env_id: str, as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary, indent=2))
         return
+    print(f"Runs of {summary['run']}:")
     for run in runs:
         print(run_line(run))
     print(f"Advice: {summary['advice']}")
@@ -313,6 +416,8 @@ def main(argv: Sequence[str]) -> None:
             env_id = envs[0]
             check_env_id(env_id)
             runs = [diagnose_model(model, env_id, args.r_max, args.threshold) for model in models]
+        report(runs, env_id, args.json)
     except DiagnoseError as error:
         _fail(str(error))
-    report(runs, env_id, args.json)
+    except Exception as error:  # (no input ends in a traceback: one line, naming what was given)
+        _fail(f"{args.path or args.env}: could not be diagnosed ({type(error).__name__}: {error})")

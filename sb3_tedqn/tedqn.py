@@ -27,7 +27,7 @@ from sb3_tedqn.arguments import (
 )
 from sb3_tedqn.buffer_choice import choose_replay_buffer
 from sb3_tedqn.checkpoint.methods import ResumableMixin
-from sb3_tedqn.diagnostics import record_train_diagnostics
+from sb3_tedqn.train_metrics import record_train_diagnostics
 from sb3_tedqn.finite import NonFiniteError
 from sb3_tedqn.member_copies import warn_if_members_are_copies
 from sb3_tedqn.policies import SB3_POLICIES, CnnPolicy, MlpPolicy, MultiInputPolicy, TEDQNPolicy, has_mode_dependent_module

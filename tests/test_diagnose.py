@@ -1,5 +1,5 @@
 """
-``sb3-tedqn diagnose`` and the rules it shares with the decision guide (``sb3_tedqn.diagnosis``).
+``sb3-tedqn diagnose`` and the rules it shares with the decision guide (``sb3_tedqn.instability``).
 
 - the guide's "What to set" table holds, word for word, the row of every verdict the command can give;
 - the rules, applied to the committed grid cells, give the guide's own counts (DQN's values over the bound on
@@ -19,7 +19,7 @@ import pytest
 import torch as th
 from stable_baselines3 import DQN as SB3DQN
 
-from sb3_tedqn import diagnosis
+from sb3_tedqn import instability
 from sb3_tedqn.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,13 +35,13 @@ def what_to_set_rows(text: str) -> list[list[str]]:
 
 def advice_rows_found(text: str) -> dict[str, int]:
     rows = what_to_set_rows(text)
-    return {verdict: sum(r[0] == a.row and r[1] == a.run for r in rows) for verdict, a in diagnosis.ADVICE.items()}
+    return {verdict: sum(r[0] == a.row and r[1] == a.run for r in rows) for verdict, a in instability.ADVICE.items()}
 
 
 def test_every_verdict_has_its_row_in_the_guide():
     text = (ROOT / "docs" / "when.md").read_text()
     assert len(what_to_set_rows(text)) >= 10
-    assert advice_rows_found(text) == {verdict: 1 for verdict in diagnosis.ADVICE}
+    assert advice_rows_found(text) == {verdict: 1 for verdict in instability.ADVICE}
     # control: a guide whose row was reworded (the advice changed) no longer matches
     changed = text.replace("| keep DQN (or DDQN) |", "| keep DQN |")
     assert advice_rows_found(changed)["stable"] == 0
@@ -53,11 +53,11 @@ def cells(grid: str, label: str, seeds: range = range(10)) -> list[dict]:
 
 def verdicts(grid: str, label: str, env_id: str, bound: float, threshold: float, seeds: range = range(10)) -> tuple[int, int]:
     """(seeds over the bound at the end, seeds that fell back) by the package's rules, from committed cells."""
-    floor = diagnosis.random_policy_score(env_id)
+    floor = instability.random_policy_score(env_id)
     over = falls = 0
     for cell in cells(grid, label, seeds):
-        over += diagnosis.over_bound(cell["q"]["heldout_q"][-1], diagnosis.Bound(bound, 0.0, "test"))
-        falls += diagnosis.fell_back(np.mean(cell["episode_returns"], axis=1), threshold, floor)
+        over += instability.over_bound(cell["q"]["heldout_q"][-1], instability.Bound(bound, 0.0, "test"))
+        falls += instability.fell_back(np.mean(cell["episode_returns"], axis=1), threshold, floor)
     return over, falls
 
 
@@ -95,21 +95,21 @@ def test_the_rules_give_the_guides_counts_on_the_committed_grids():
     for arm, count in ((f"tedqn@{winner}", 0), ("dqn@layer_norm=true", 0), ("dqn", 1)):
         assert verdicts("Acrobot-v1-adopt-confirm", arm, "Acrobot-v1", 0.0, -100, fresh)[1] == count
     # and what the command would say of each
-    assert diagnosis.verdict([True, False], [False, False]) == "over_bound"
-    assert diagnosis.verdict([False, False], [False, True]) == "falls_back"
-    assert diagnosis.verdict([False, False], [False, None]) == "stable"
+    assert instability.verdict([True, False], [False, False]) == "over_bound"
+    assert instability.verdict([False, False], [False, True]) == "falls_back"
+    assert instability.verdict([False, False], [False, None]) == "stable"
 
 
 def test_the_rules_on_plain_numbers():
-    assert diagnosis.fell_back([-500, -90, -80, -480], -100, floor=-500)  # -480 <= -500 + 0.1 * 400 = -460
-    assert not diagnosis.fell_back([-500, -90, -80, -450], -100, floor=-500)
-    assert not diagnosis.fell_back([-500, -480, -500], -100, floor=-500)  # never learned: no fall-back
-    assert diagnosis.fell_back([1, 2], None, floor=0) is None
-    bound = diagnosis.bound_from_rewards([1.0, 1.0, 1.0], 0.99)
+    assert instability.fell_back([-500, -90, -80, -480], -100, floor=-500)  # -480 <= -500 + 0.1 * 400 = -460
+    assert not instability.fell_back([-500, -90, -80, -450], -100, floor=-500)
+    assert not instability.fell_back([-500, -480, -500], -100, floor=-500)  # never learned: no fall-back
+    assert instability.fell_back([1, 2], None, floor=0) is None
+    bound = instability.bound_from_rewards([1.0, 1.0, 1.0], 0.99)
     assert bound is not None and abs(bound.value - 100.0) < 1e-9
-    assert diagnosis.bound_from_rewards([-1.0, 0.0], 0.99).value == 0.0  # max(r_max, 0) / (1 - gamma)
-    assert diagnosis.bound_from_rewards(np.linspace(-3, 3, 50), 0.99) is None  # shaped
-    assert diagnosis.overestimating(30.0, 10.0) and not diagnosis.overestimating(15.0, 10.0)
+    assert instability.bound_from_rewards([-1.0, 0.0], 0.99).value == 0.0  # max(r_max, 0) / (1 - gamma)
+    assert instability.bound_from_rewards(np.linspace(-3, 3, 50), 0.99) is None  # shaped
+    assert instability.overestimating(30.0, 10.0) and not instability.overestimating(15.0, 10.0)
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +167,8 @@ def test_a_zoo_folder_with_its_evaluations(tmp_path, capsys):
     assert run["threshold"] == 475 and run["fell_back"] is False
     main(["diagnose", str(tmp_path / "logs" / "dqn" / "CartPole-v1_1")])
     text = capsys.readouterr().out.splitlines()
-    assert text[0].startswith(run["model"]) and "under the bound 100.0" in text[0]
+    assert text[0] == "Runs of DQN:"  # what made the run: this package's DQN (K = 1, DQN's target)
+    assert text[1].startswith(run["model"]) and "under the bound 100.0" in text[1]
     assert text[-2].startswith("Advice: No run reached the threshold") and text[-1].startswith("Next: sb3-tedqn train")
 
 
@@ -219,3 +220,89 @@ def test_bad_input_gets_one_line(tmp_path, capsys, sb3_file):
     # control: the same file with its env is diagnosed
     main(["diagnose", str(sb3_file), "--env", "CartPole-v1"])
     assert capsys.readouterr().out.splitlines()[-1].startswith("Next: ")
+
+
+def gym_pickled_copy(source: Path, target: Path) -> Path:
+    """``source`` with its spaces pickled as SB3 1.x pickled them, as ``gym.spaces`` objects (the module gymnasium
+    replaced, not installed here), and its schedules as code this Python cannot read: RL Zoo's published DQN files."""
+    import base64
+    import zipfile
+
+    gym_box = base64.b64encode(b"\x80\x02cgym.spaces.box\nBox\nq\x00)\x81q\x01.").decode()
+    gym_discrete = base64.b64encode(b"\x80\x02cgym.spaces.discrete\nDiscrete\nq\x00)\x81q\x01.").decode()
+    with zipfile.ZipFile(source) as old, zipfile.ZipFile(target, "w") as new:
+        for item in old.infolist():
+            content = old.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(content)
+                data["observation_space"] = {":type:": "<class 'gym.spaces.box.Box'>", ":serialized:": gym_box}
+                data["action_space"] = {":type:": "<class 'gym.spaces.discrete.Discrete'>", ":serialized:": gym_discrete}
+                content = json.dumps(data).encode()
+            new.writestr(item, content)
+    return target
+
+
+def test_an_sb3_1x_file_pickled_with_gym(sb3_file, tmp_path, capsys):
+    """RL Zoo's published DQN agents (SB3 1.x, spaces pickled with `gym`): diagnosed with --env's spaces, with the
+    held-out max Q of the same parameters; SB3's own load of such a file fails (control: the file is of that kind)."""
+    old = gym_pickled_copy(sb3_file, tmp_path / "dqn_CartPole-v1.zip")
+    with pytest.raises(ModuleNotFoundError, match="gym"):
+        SB3DQN.load(old, device="cpu")
+    [run] = diagnose_json([str(old), "--env", "CartPole-v1"], capsys)["runs"]
+    [same] = diagnose_json([str(sb3_file), "--env", "CartPole-v1"], capsys)["runs"]
+    assert run["heldout_q"] == same["heldout_q"] and run["run"]["algo"] == "sb3_dqn"
+    # its spaces come from --env: a network for 4 observations and 2 actions does not fit Acrobot-v1's 6 and 3
+    fails_with([str(old), "--env", "Acrobot-v1"], capsys, str(old), "does not fit --env Acrobot-v1")
+    fails_with([str(old), "--env", "Pendulum-v1"], capsys, str(old), "discrete actions")
+
+
+def test_more_bad_input_gets_one_line(sb3_file, tmp_path, capsys):
+    """An empty file, a file that is not a .zip, an empty .zip, a file of other spaces than --env's: one line, exit 2."""
+    import zipfile
+
+    (tmp_path / "empty.zip").write_bytes(b"")
+    fails_with([str(tmp_path / "empty.zip"), "--env", "CartPole-v1"], capsys, "empty.zip", "not a readable SB3 model")
+    (tmp_path / "notes.txt").write_text("not a model")
+    fails_with([str(tmp_path / "notes.txt"), "--env", "CartPole-v1"], capsys, "notes.txt", "not a model .zip")
+    zipfile.ZipFile(tmp_path / "hollow.zip", "w").close()
+    fails_with([str(tmp_path / "hollow.zip"), "--env", "CartPole-v1"], capsys, "hollow.zip")
+    fails_with([str(sb3_file), "--env", "Acrobot-v1"], capsys, "are not --env Acrobot-v1's", "shape (4,)")
+    fails_with([str(sb3_file), "--env", "Pendulum-v1"], capsys, "discrete actions")
+
+
+@pytest.fixture(scope="module")
+def recommended_file(tmp_path_factory) -> Path:
+    """A short run of the recommended setting (TEDQN, LayerNorm, λ = 0.2), saved."""
+    from sb3_tedqn import TEDQN
+
+    path = tmp_path_factory.mktemp("recommended") / "model.zip"
+    model = TEDQN("MlpPolicy", "CartPole-v1", target_decay=0.2, policy_kwargs=dict(layer_norm=True),
+                  learning_starts=100, buffer_size=2_000, seed=0)  # fmt: skip
+    model.learn(400).save(path)
+    return path
+
+
+def test_the_advice_fits_the_runs_algorithm(recommended_file, tmp_path, capsys):
+    """A recommended-setting run is told what it is and never to keep (or switch to) DQN; DQN + LayerNorm over the
+    bound is told TEDQN; a DQN run keeps the guide's advice (control)."""
+    from sb3_tedqn import DQN
+
+    out = diagnose_json([str(recommended_file), "--env", "CartPole-v1"], capsys)
+    assert out["run"] == "TEDQN (K = 3, λ = 0.2, LayerNorm: the recommended setting)"
+    assert out["verdict"] == "stable" and "keep it" in out["advice"] and "--algo dqn" not in out["next"]
+    assert out["next"] == "sb3-tedqn diagnose --env CartPole-v1 --seeds 3" and out["guide_row"] is None
+    over = diagnose_json([str(recommended_file), "--env", "CartPole-v1", "--r-max", "0"], capsys)  # a bound of 0
+    assert over["runs"][0]["heldout_q"] > 0 and over["verdict"] == "over_bound"
+    assert over["next"].startswith("sb3-tedqn compare --env CartPole-v1 --algos dqn dqn@layer_norm=true")
+    assert "keep" not in over["advice"].split(";")[0]
+    main(["diagnose", str(recommended_file), "--env", "CartPole-v1"])
+    assert capsys.readouterr().out.splitlines()[0] == "Runs of TEDQN (K = 3, λ = 0.2, LayerNorm: the recommended setting):"
+    ln = tmp_path / "dqn_ln.zip"
+    DQN("MlpPolicy", "CartPole-v1", policy_kwargs=dict(layer_norm=True), learning_starts=100, seed=0).learn(300).save(ln)
+    ln_out = diagnose_json([str(ln), "--env", "CartPole-v1", "--r-max", "0"], capsys)
+    assert ln_out["run"] == "DQN + LayerNorm" and ln_out["verdict"] == "over_bound"
+    assert ln_out["next"] == "sb3-tedqn train --algo tedqn --env CartPole-v1"
+    plain = tmp_path / "dqn.zip"
+    DQN("MlpPolicy", "CartPole-v1", learning_starts=100, seed=0).learn(300).save(plain)
+    plain_out = diagnose_json([str(plain), "--env", "CartPole-v1"], capsys)
+    assert plain_out["run"] == "DQN" and plain_out["guide_row"] == instability.ADVICE[plain_out["verdict"]].row

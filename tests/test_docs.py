@@ -72,7 +72,7 @@ def test_the_guides_picture_is_drawn_from_the_diagnosis_rules(tmp_path):
     drawn = matplotlib.image.imread(flow.draw(tmp_path / "diagnosis.png"))
     committed = matplotlib.image.imread(ROOT / "docs" / "_static" / "diagnosis.png")
     assert drawn.shape == committed.shape and drawn.std() > 0.01  # not blank
-    from sb3_tedqn.diagnosis import ADVICE
+    from sb3_tedqn.instability import ADVICE
 
     text = flow.labels()
     for verdict, advice in ADVICE.items():  # each answer's box holds its command, as the rules write it

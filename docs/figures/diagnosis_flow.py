@@ -1,6 +1,6 @@
 """
 Draw the decision guide's picture, ``docs/_static/diagnosis.png``: the diagnosis's questions and what each answer
-leads to, with the command. The advice and the commands come from ``sb3_tedqn.diagnosis``, the rules that
+leads to, with the command. The advice and the commands come from ``sb3_tedqn.instability``, the rules that
 ``sb3-tedqn diagnose`` applies, so the picture says what the command says.
 
     python docs/figures/diagnosis_flow.py            (rewrites docs/_static/diagnosis.png)
@@ -14,7 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from sb3_tedqn.diagnosis import ADVICE
+from sb3_tedqn.instability import ADVICE
 from sb3_tedqn.zoo.hyperparams import RECOMMENDED_SETTING
 
 OUT = Path(__file__).resolve().parents[1] / "_static" / "diagnosis.png"

@@ -2,7 +2,8 @@
 The decision guide's diagnosis as rules: is a DQN run unstable, and in which way, and what to run next.
 
 One place for the rules that ``QDiagnosticCallback``'s live warning, ``sb3-tedqn diagnose`` and the guide's
-"What to set" table (docs/when.md, tested against ``ADVICE``) share:
+"What to set" table (docs/when.md, tested against ``ADVICE``) share, and the advice for a run of another
+algorithm (``advice_for``):
 
 - **the bound on true values**: with rewards of at most r_max a step and discount γ, no true value exceeds
   max(r_max, 0) / (1 − γ). r_max is given, or else the largest reward observed, but only where the rewards take
@@ -150,3 +151,60 @@ def verdict(over: Sequence[bool | None], falls: Sequence[bool | None]) -> str:
     if any(bool(f) for f in falls):
         return "falls_back"
     return "stable"
+
+
+# ---- runs of other algorithms -----------------------------------------------------------------------------------
+# The rules above were measured on DQN runs, and ADVICE says what to run instead of DQN. A run of another algorithm
+# (DQN + LayerNorm, TEDQN, or another class of the family) gets only the advice that fits it.
+
+#: the recommended setting's command, with the -params form that every env takes
+RECOMMENDED_PARAMS = ("layer_norm:True", "target_decay:0.2")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunKind:
+    """What made a run: ``algo`` (``sb3_dqn``, ``dqn``, ``tedqn``, ``ddqn``, ...), in words, and its switches."""
+
+    algo: str
+    description: str
+    layer_norm: bool = False
+    recommended: bool = False  # TEDQN with the recommended setting's values
+
+    @property
+    def is_dqn(self) -> bool:
+        """A DQN run without LayerNorm: what the rules and ADVICE were measured on."""
+        return self.algo in ("sb3_dqn", "dqn") and not self.layer_norm
+
+
+def _train(algo: str, env_id: str, params: Sequence[str] = ()) -> str:
+    return Advice("", "", "", "", algo, tuple(params)).command(env_id)
+
+
+def advice_for(verdict: str, kind: RunKind, env_id: str) -> tuple[str, str]:
+    """(the advice, the command to run next) for a run of ``kind`` whose diagnosis gave ``verdict``."""
+    if kind.is_dqn:
+        advice = ADVICE[verdict]
+        return advice.sentence, advice.command(env_id)
+    run = f"This {kind.description} run"
+    compare = (f"sb3-tedqn compare --env {env_id} --algos dqn dqn@layer_norm=true "
+               "tedqn@layer_norm=true,target_decay=0.2 --seeds 5 --full")  # fmt: skip
+    if verdict == "stable":
+        sentence = (f"{run} looks stable (its values stayed under the bound and its score held): keep it. The "
+                    "guide's advice to keep DQN is about DQN runs; to learn whether DQN (with LayerNorm, which costs "
+                    "no ensemble) does as well on this task, diagnose a DQN run of it.")  # fmt: skip
+        return sentence, f"sb3-tedqn diagnose --env {env_id} --seeds 3"
+    trouble = ("its values pass what any policy can be worth" if verdict == "over_bound"
+               else "its score falls back to the floor after it has reached the threshold")  # fmt: skip
+    if kind.algo == "dqn":  # DQN + LayerNorm
+        if verdict == "over_bound":
+            return (f"{run}: {trouble}. Run TEDQN with its defaults, which beat DQN + LayerNorm where DQN's values "
+                    "passed the bound.", _train("tedqn", env_id))  # fmt: skip
+        return (f"{run}: {trouble}. Run the recommended setting (TEDQN with LayerNorm, λ = 0.2), which beat DQN + "
+                "LayerNorm where DQN's score fell back.", _train("tedqn", env_id, RECOMMENDED_PARAMS))  # fmt: skip
+    if kind.recommended:
+        return (f"{run}: {trouble}. The recommended setting was checked on five low-dimensional settings, where it "
+                "won or tied against DQN; compare it with DQN and DQN + LayerNorm on this task before you keep it.",
+                compare)  # fmt: skip
+    return (f"{run}: {trouble}. Run the recommended setting (TEDQN with LayerNorm, λ = 0.2), which did not lose "
+            "to DQN on any setting it was checked on and won where DQN was unstable.",
+            _train("tedqn", env_id, RECOMMENDED_PARAMS))  # fmt: skip
