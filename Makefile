@@ -1,14 +1,17 @@
 SHELL := /bin/bash
 PY ?= python
 
-.PHONY: install test test-all lint format type commit-checks docs
+.PHONY: install test test-ci test-all lint format type commit-checks docs
 
 install:  ## set up a fresh checkout (virtual environment in .venv)
 	python3 -m venv .venv && . .venv/bin/activate && pip install -q --upgrade pip \
 	  && pip install -q -c constraints.txt torch==2.13.0 && pip install -q -c constraints.txt -e ".[dev,box2d]"
 
-test:  ## the test suite CI runs (slow tests deselected), two workers side by side
+test:  ## the tests a newcomer runs (slow and ci tests deselected), two workers side by side
 	$(PY) -m pytest -q -n 2 --dist loadgroup
+
+test-ci:  ## the long tests CI runs after `make test` (marked ci)
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m ci
 
 test-all:  ## every test, the slow ones too
 	$(PY) -m pytest -q -n 2 --dist loadgroup -m ""

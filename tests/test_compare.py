@@ -110,6 +110,7 @@ def test_interrupted_grid_resumes(tmp_path):
     assert all(json.loads(p.read_text())["state"] == "done" for p in tmp_path.glob("runs/dqn/*/status.json"))
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_killed_run_fails_alone(tmp_path):
     import threading
 
@@ -245,6 +246,7 @@ def test_other_flags_on_the_same_out_are_refused(tmp_path):
 
 
 @pytest.mark.xdist_group("ray")  # one local Ray instance at a time: a second ray.init may join the first
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_ray_backend(tmp_path):
     import ray  # the tests extra installs it: no skip
 
@@ -470,7 +472,7 @@ def test_learning_speed_in_the_report_from_the_evaluations(tmp_path):
 
     from sb3_tedqn.compare.report import make_report
 
-    source = ROOT / "docs" / "results" / "CartPole-v1-select"
+    source = ROOT / "docs" / "results" / "CartPole-v1-confirm"  # two labels: the bootstrap's 2,000 draws are quick
     committed = json.loads((source / "report.json").read_text())
     grid = shutil.copytree(source, tmp_path / "grid")
     report = make_report(grid, reps=2000)

@@ -45,6 +45,7 @@ def train_rounds(model, rounds, eps_values=None):
     return losses
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_compiled_step_equals_eager_step():
     eager = make(False)
     compiled = make(True)

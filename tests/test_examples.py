@@ -1,5 +1,6 @@
 """The examples run (on tiny budgets)."""
 
+import pytest
 import importlib.util
 import os
 import subprocess
@@ -15,6 +16,7 @@ def test_quickstart(tmp_path):
     assert "evaluation over 10 episodes" in out.stdout
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_compare_example(tmp_path):
     out = subprocess.run(
         [sys.executable, "examples/compare_cartpole.py", "--steps", "1000", "--seeds", "1", "--out", str(tmp_path / "grid")],

@@ -89,6 +89,7 @@ RECORD_HINT = (
 )
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_a_committed_grid_cell_is_reproduced_bit_for_bit(tmp_path):
     result = json.loads((rerun(tmp_path) / "result.json").read_text())
     # control: the comparison tells runs apart (another seed's committed files differ)

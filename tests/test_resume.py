@@ -160,6 +160,7 @@ def _zoo(folder: Path, *extra: str) -> subprocess.Popen:
     return _start([*ZOO_ARGS, "-f", str(folder / "logs"), "-tb", str(folder / "tb"), *extra], folder / "log.txt")
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_zoo_train_resume_continues_the_killed_run_into_its_folder(tmp_path):
     assert _zoo(tmp_path / "full").wait() == 0, (tmp_path / "full" / "log.txt").read_text()
     killed = tmp_path / "killed"

@@ -1,5 +1,6 @@
 """The zoo path end to end through the real entry point, on tiny budgets, and the hyperparameter files."""
 
+import json
 import os
 import subprocess
 import sys
@@ -19,6 +20,53 @@ from sb3_tedqn.zoo.hyperparams import RECOMMENDED_SETTING, hyperparams_dir
 ROOT = Path(__file__).resolve().parents[1]
 ENVS = ["CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3"]
 ENSEMBLE_KEYS = {"n_targets", "target_decay", "target_mix"}
+
+
+class Batched:
+    """The result of one command line run by ``tests/cli_batch.py`` (the fields of ``subprocess.run``'s)."""
+
+    def __init__(self, result: dict) -> None:
+        self.returncode, self.stdout, self.stderr = result["returncode"], result["stdout"], result["stderr"]
+
+
+#: the command lines whose checks are about what the command prints and refuses: run together in one fresh process
+BATCHED = {
+    "qdn": ("train", "--algo", "qdn"),
+    "taxi": ("train", "--algo", "tedqn", "--env", "Taxi-v4"),
+    "pendulum": ("train", "--algo", "tedqn", "--env", "Pendulum-v1"),
+    "nope": ("train", "--algo", "tedqn", "--setting", "nope"),
+    "params0": ("train", "--algo", "tedqn", "-params", "n_targets:0"),
+    "typo": ("train", "--algo", "tedqn", "-params", "n_targtes:3"),
+    "variant0": ("compare", "--env", "CartPole-v1", "--algos", "tedqn@n_targets=0", "--out", "grid"),
+    "compare_params0": ("compare", "--env", "CartPole-v1", "--algos", "tedqn", "-params", "n_targets:0", "--out", "grid"),
+    "help": ("--help",),
+    **{f"help_{command}": (command, "--help") for command in ("train", "tune", "enjoy", "compare", "report")},
+    "per_alpah": ("train", "--algo", "tedqn", "--env", "CartPole-v1", "-params", "per:dict(alpah=0.5)"),
+    "per_her": (
+        "train",
+        "--algo",
+        "tedqn",
+        "--env",
+        "CartPole-v1",
+        "-params",
+        "per:True",
+        "replay_buffer_class:'HerReplayBuffer'",
+    ),
+    "dueling1": ("train", "--algo", "tedqn", "--env", "CartPole-v1", "-params", "dueling:1"),
+}
+
+
+@pytest.fixture(scope="module")
+def batched(tmp_path_factory):
+    """{case: (its result, its working folder)} for every command line of ``BATCHED``, each in a folder of its own."""
+    folders = {name: tmp_path_factory.mktemp(name) for name in BATCHED}
+    cases = [{"args": list(args), "cwd": str(folders[name])} for name, args in BATCHED.items()]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    done = subprocess.run([sys.executable, str(ROOT / "tests" / "cli_batch.py")], input=json.dumps(cases), env=env,
+                          capture_output=True, text=True, check=False)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    results = json.loads(done.stdout.strip().splitlines()[-1])
+    return {name: (Batched(result), folders[name]) for name, result in zip(BATCHED, results, strict=True)}
 
 
 def cli(*args, cwd, check=True):
@@ -64,6 +112,7 @@ def test_train_with_the_recommended_setting(tmp_path):
     assert result.returncode != 0 and "recommended/CartPole-v1" in result.stdout + result.stderr
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_atari_through_the_zoo_path(tmp_path):
     """Pong with the `atari` entry (AtariWrapper, 4 frames, CnnPolicy, one stored copy of each frame): 50 of
     TEDQN's gradient steps on pixels (a smaller buffer and start, so that it trains), then replayed by enjoy."""
@@ -147,50 +196,59 @@ def test_sampler_converter_round_trip():
 
 
 @pytest.mark.parametrize(
-    ("args", "message"),
+    ("case", "message"),
     [
-        (("--algo", "qdn"), "Unknown algorithm 'qdn'"),
-        (("--algo", "tedqn", "--env", "Taxi-v4"), "no entry 'Taxi-v4'"),
-        (("--algo", "tedqn", "--env", "Pendulum-v1"), "needs a Discrete action space"),
-        (("--algo", "tedqn", "--setting", "nope"), "no entry 'nope/CartPole-v1'"),
+        ("qdn", "Unknown algorithm 'qdn'"),
+        ("taxi", "no entry 'Taxi-v4'"),
+        ("pendulum", "needs a Discrete action space"),
+        ("nope", "no entry 'nope/CartPole-v1'"),
     ],
 )
-def test_clear_errors_before_training(tmp_path, args, message):
-    result = cli("train", *args, cwd=tmp_path, check=False)
+def test_clear_errors_before_training(batched, case, message):
+    result, folder = batched[case]
     assert result.returncode == 2 and message in result.stderr
+    assert not (folder / "logs").exists()
+
+
+def test_an_error_line_from_the_command_itself(tmp_path):
+    """The batched checks above, once through the installed command's own process (its exit status, its stderr)."""
+    result = cli("train", "--algo", "tedqn", "--env", "Taxi-v4", cwd=tmp_path, check=False)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and "no entry 'Taxi-v4'" in lines[0], result.stderr
     assert not (tmp_path / "logs").exists()
 
 
 @pytest.mark.parametrize(
-    ("args", "message"),
+    ("case", "message"),
     [
-        (("train", "--algo", "tedqn", "-params", "n_targets:0"), "-params (on "),
-        (("train", "--algo", "tedqn", "-params", "n_targtes:3"), "unknown key 'n_targtes' for TEDQN; did you mean"),
-        (("compare", "--env", "CartPole-v1", "--algos", "tedqn@n_targets=0", "--out", "grid"), "variant 'tedqn@n_targets=0'"),
-        (("compare", "--env", "CartPole-v1", "--algos", "tedqn", "-params", "n_targets:0", "--out", "grid"),
-         "compare -params n_targets:0"),
+        ("params0", "-params (on "),
+        ("typo", "unknown key 'n_targtes' for TEDQN; did you mean"),
+        ("variant0", "variant 'tedqn@n_targets=0'"),
+        ("compare_params0", "compare -params n_targets:0"),
     ],
-)  # fmt: skip
-def test_bad_command_line_values_end_in_one_line(tmp_path, args, message):
+)
+def test_bad_command_line_values_end_in_one_line(batched, case, message):
     """A bad -params value or variant gets the same one-line error as a bad YAML value: no traceback, no training."""
-    result = cli(*args, cwd=tmp_path, check=False)
+    result, folder = batched[case]
     assert result.returncode == 2, result.stderr[-2000:]
     assert message in result.stderr and "Traceback" not in result.stderr, result.stderr[-2000:]
     assert len(result.stderr.strip().splitlines()) == 1
-    assert not (tmp_path / "logs").exists() and not (tmp_path / "grid" / "runs").exists()
+    assert not (folder / "logs").exists() and not (folder / "grid" / "runs").exists()
 
 
 @pytest.mark.parametrize("command", ["train", "tune", "enjoy", "compare", "report"])
-def test_subcommand_help_shows_this_package_flags(tmp_path, command):
-    out = cli(command, "--help", cwd=tmp_path).stdout
+def test_subcommand_help_shows_this_package_flags(batched, command):
+    result, _ = batched[f"help_{command}"]
+    assert result.returncode == 0, result.stderr[-2000:]
     own = {"train": "--setting", "tune": "--setting", "enjoy": "sb3-tedqn enjoy", "compare": "--algos", "report": "--sweep"}
-    assert own[command] in out
+    assert own[command] in result.stdout
     if command in ("train", "tune", "enjoy"):
-        assert "--algo" in out and "tedqn" in out  # and rl_zoo3's own help after it
+        assert "--algo" in result.stdout and "tedqn" in result.stdout  # and rl_zoo3's own help after it
 
 
-def test_top_level_help_lists_every_subcommand(tmp_path):
-    result = cli("--help", cwd=tmp_path)
+def test_top_level_help_lists_every_subcommand(batched):
+    result, _ = batched["help"]
+    assert result.returncode == 0
     for command in ("train", "enjoy", "tune", "compare", "report"):
         assert f"sb3-tedqn {command}" in result.stdout, command
 
@@ -370,13 +428,13 @@ def test_per_and_dueling_keys_from_params_and_grid_variants(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("params", "message"),
+    ("case", "message"),
     [
-        (("per:dict(alpah=0.5)",), "unknown argument 'alpah' of PrioritizedReplayBuffer"),
-        (("per:True", "replay_buffer_class:'HerReplayBuffer'"), "prioritized replay replaces the replay buffer"),
-        (("dueling:1",), "key 'dueling': expected true or false"),
+        ("per_alpah", "unknown argument 'alpah' of PrioritizedReplayBuffer"),
+        ("per_her", "prioritized replay replaces the replay buffer"),
+        ("dueling1", "key 'dueling': expected true or false"),
     ],
 )
-def test_per_and_dueling_keys_are_checked(tmp_path, params, message):
-    result = cli("train", "--algo", "tedqn", "--env", "CartPole-v1", "-params", *params, cwd=tmp_path, check=False)
+def test_per_and_dueling_keys_are_checked(batched, case, message):
+    result, _ = batched[case]
     assert result.returncode == 2 and message in result.stderr, result.stderr
