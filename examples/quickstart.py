@@ -1,4 +1,4 @@
-"""Train a TEDQN agent on CartPole-v1, save it, load it back and evaluate it.
+"""Train TEDQN with the recommended setting (LayerNorm, λ = 0.2) on CartPole-v1, save it, load it back and evaluate it.
 
 python examples/quickstart.py                 # 40k steps, well under a minute on one core of a 2-core VM
 python examples/quickstart.py --steps 2000    # a smoke run
@@ -32,7 +32,7 @@ def main() -> None:
         "MlpPolicy",
         make_vec_env("CartPole-v1", seed=args.seed),
         n_targets=3,  # K: the three most recent target snapshots
-        target_decay=1.0,  # λ: their plain average
+        target_decay=0.2,  # λ: recency weights 1, 0.2, 0.04 (the recommended setting; 1.0 is the paper's plain average)
         target_mix={"dqn": 1 / 3, "sarsa": 1 / 3, "ddqn": 1 / 3},  # β: the paper's three estimators
         learning_rate=2.3e-3,
         batch_size=64,
@@ -42,7 +42,7 @@ def main() -> None:
         train_freq=4,
         exploration_fraction=0.16,
         exploration_final_eps=0.04,
-        policy_kwargs=dict(net_arch=[64, 64]),
+        policy_kwargs=dict(net_arch=[64, 64], layer_norm=True),  # LayerNorm in the hidden layers (the recommended setting)
         seed=args.seed,
         verbose=0,
     )
