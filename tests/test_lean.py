@@ -249,6 +249,18 @@ def test_clipping_falls_back_for_mixed_dtypes():
     assert not lean.one_device_and_dtype([])
 
 
+def assert_forward_is_the_modules(net: nn.Module, obs: th.Tensor) -> None:
+    """``lean.forward(net, obs)`` gives the outputs and the gradients of ``net(obs)``, bit for bit."""
+    expected = net(obs)
+    (expected**2).sum().backward()
+    expected_grads = [p.grad.clone() for p in net.parameters()]
+    net.zero_grad()
+    got = lean.forward(net, obs)
+    (got**2).sum().backward()
+    assert th.equal(expected, got)
+    assert all(th.equal(a, p.grad) for a, p in zip(expected_grads, net.parameters(), strict=True))
+
+
 @pytest.mark.parametrize(
     "policy_kwargs",
     [dict(net_arch=[64, 64]), dict(net_arch=[32], activation_fn=nn.Tanh), dict(net_arch=[16, 16], layer_norm=True)],
@@ -259,14 +271,7 @@ def test_forward_is_the_modules_forward(policy_kwargs):
     net = model.q_net
     assert lean_paths(model)["forward"]
     obs = th.randn(64, 4) * 3
-    expected = net(obs)
-    (expected**2).sum().backward()
-    expected_grads = [p.grad.clone() for p in net.parameters()]
-    net.zero_grad()
-    got = lean.forward(net, obs)
-    (got**2).sum().backward()
-    assert th.equal(expected, got)
-    assert all(th.equal(a, p.grad) for a, p in zip(expected_grads, net.parameters(), strict=True))
+    assert_forward_is_the_modules(net, obs)
 
 
 def test_forward_takes_the_module_call_where_a_hook_is_registered():
@@ -370,14 +375,7 @@ def test_forward_is_the_modules_forward_on_minatar_cnn(layer_norm):
     net = model.q_net
     assert lean_paths(model)["forward"]
     obs = th.rand(32, 10, 10, 4) > 0.7  # MinAtar's observations are booleans, channels last
-    expected = net(obs)
-    (expected**2).sum().backward()
-    expected_grads = [p.grad.clone() for p in net.parameters()]
-    net.zero_grad()
-    got = lean.forward(net, obs)
-    (got**2).sum().backward()
-    assert th.equal(expected, got)
-    assert all(th.equal(a, p.grad) for a, p in zip(expected_grads, net.parameters(), strict=True))
+    assert_forward_is_the_modules(net, obs)
 
 
 def test_a_changed_minatar_cnn_takes_its_own_forward():
