@@ -89,6 +89,7 @@ def test_grid_report_and_resume(tmp_path):
     assert again["table"]["tedqn"]["finals"] == report["table"]["tedqn"]["finals"]
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_interrupted_grid_resumes(tmp_path):
     command = [sys.executable, "-m", "sb3_tedqn", "compare", "--env", "CartPole-v1", "--algos", "dqn", "--seeds", "3",
                "-n", "1500", "--eval-freq", "500", "--eval-episodes", "2", "--workers", "1", "--out", str(tmp_path),
@@ -143,6 +144,7 @@ def test_killed_run_fails_alone(tmp_path):
     assert (tmp_path / "runs" / "dqn" / "seed0" / "status.json").stat().st_mtime == done_at
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_a_run_stopped_after_its_training_ended_is_exported_not_retrained(tmp_path, monkeypatch):
     """
     The grid is stopped in the window after a run's training ended (final model saved, checkpoints still there)
