@@ -524,3 +524,22 @@ def test_the_reading_rule(final, area, expected):
     from sb3_tedqn.compare.report import reading
 
     assert reading("A", "B", list(final), list(area)) == expected
+
+
+def test_a_grid_on_a_namespaced_env_id_exports_and_reports(tmp_path, monkeypatch):
+    """MinAtar/Breakout-v1: RL Zoo saves the run as MinAtar-Breakout-v1_1/MinAtar-Breakout-v1.zip; the grid finds it,
+    exports the run and draws its figures under one file name. Control: looked up under the id itself, as before,
+    the finished run has no log folder."""
+    from sb3_tedqn.compare import grid as grid_module
+
+    spec = GridSpec(env="MinAtar/Breakout-v1", algos=("dqn",), seeds=(0,), n_timesteps=600, eval_freq=300,
+                    eval_episodes=1, q_eval_freq=300, params=("learning_starts:200", "buffer_size:1000"))  # fmt: skip
+    [status] = run_grid(spec, tmp_path, workers=1, interval=1)
+    assert status["state"] == "done", status
+    folder = tmp_path / "runs" / "dqn" / "seed0"
+    assert json.loads((folder / "result.json").read_text())["timesteps"] == [300, 600]
+    make_report(tmp_path, reps=50)
+    assert (tmp_path / "learning_curves_MinAtar-Breakout-v1.png").exists()
+    monkeypatch.setattr(grid_module, "zoo_name", lambda env: env)
+    with pytest.raises(ValueError, match="no zoo log folder"):
+        grid_module.export_result(folder, "dqn", "MinAtar/Breakout-v1")

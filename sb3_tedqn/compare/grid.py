@@ -229,6 +229,14 @@ def _finish(folder: Path, run: RunSpec, status: dict[str, Any]) -> dict[str, Any
     return status
 
 
+def zoo_name(env: str) -> str:
+    """The name RL Zoo gives an env's run folders and model files: its id with ``/`` as ``-`` (``MinAtar/Breakout-v1``
+    is saved as ``MinAtar-Breakout-v1_1/MinAtar-Breakout-v1.zip``), as its ``EnvironmentName`` writes it."""
+    from huggingface_sb3 import EnvironmentName
+
+    return str(EnvironmentName(env))
+
+
 def finished_model(folder: Path, algo: str, env: str) -> Path | None:
     """
     The final model of a run whose training ended, if its folder has one that is whole. The zoo saves it after the
@@ -237,7 +245,8 @@ def finished_model(folder: Path, algo: str, env: str) -> Path | None:
     """
     import zipfile
 
-    for model in sorted(folder.glob(f"logs/{algo}/{env}_*/{env}.zip")):
+    name = zoo_name(env)
+    for model in sorted(folder.glob(f"logs/{algo}/{name}_*/{name}.zip")):
         try:
             with zipfile.ZipFile(model) as archive:
                 if archive.testzip() is None and {"data", "policy.pth"} <= set(archive.namelist()):
@@ -252,7 +261,8 @@ def export_result(folder: Path, algo: str, env: str) -> None:
     """Write ``result.json``: the run's evaluation, episode and Q-diagnostic series, in plain JSON (committable)."""
     import numpy as np
 
-    logs = sorted((folder / "logs").glob(f"{algo}/{env}_*"))
+    name = zoo_name(env)
+    logs = sorted((folder / "logs").glob(f"{algo}/{name}_*"))
     if not logs:
         raise ValueError(f"no zoo log folder under {folder / 'logs'}")
     evaluations = np.load(logs[0] / "evaluations.npz")
@@ -266,7 +276,7 @@ def export_result(folder: Path, algo: str, env: str) -> None:
         result["episode_ends"] = np.cumsum(lengths).astype(int).tolist()
     if (folder / "q_diagnostic.npz").exists():
         result["q"] = {key: value.tolist() for key, value in np.load(folder / "q_diagnostic.npz").items()}
-    engaged = _engage_record(logs[0] / f"{env}.zip")
+    engaged = _engage_record(logs[0] / f"{name}.zip")
     if engaged is not None:
         result["engage"] = engaged
     (folder / "result.json").write_text(json.dumps(result))

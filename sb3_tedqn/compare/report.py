@@ -318,7 +318,7 @@ def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str
     ax.set(xlabel="environment steps", ylabel="evaluation return", title=f"{env}: mean, min–max over seeds")
     ax.legend()
     fig.tight_layout()
-    files.append(str(out / f"learning_curves_{env}.png"))
+    files.append(str(out / f"learning_curves_{env.replace('/', '-')}.png"))  # a namespaced id (MinAtar/...) in one name
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
 
@@ -346,7 +346,7 @@ def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str
         right.legend(fontsize=8)
         fig.suptitle(f"{env}: value estimates (mean over seeds)")
         fig.tight_layout()
-        files.append(str(out / f"q_values_{env}.png"))
+        files.append(str(out / f"q_values_{env.replace('/', '-')}.png"))
         fig.savefig(files[-1], dpi=110)
         plt.close(fig)
     return files
