@@ -319,7 +319,8 @@ def advice_of(runs: Sequence[dict[str, Any]], env_id: str) -> dict[str, Any]:
     kind = instability.RunKind(**runs[0]["run"])
     verdict = instability.verdict([r["over"] for r in runs], [r.get("fell_back") for r in runs])
     sentence, command = instability.advice_for(verdict, kind, env_id)
-    if verdict == "stable" and not any(r.get("reached") for r in runs):
+    scored = [r for r in runs if "reached" in r]  # runs with evaluations and a threshold to read them against
+    if verdict == "stable" and scored and not any(r["reached"] for r in scored):
         sentence = ("No run reached the threshold, so this says only that the values stayed under the bound (a "
                     "longer run, such as the entry's full budget, tells more). " + sentence)  # fmt: skip
     guide_row = instability.ADVICE[verdict].row if kind.is_dqn else None

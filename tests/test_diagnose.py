@@ -145,6 +145,7 @@ def test_an_sb3_dqn_file(sb3_file, capsys):
     assert abs(run["bound"] - 100.0) < 1e-6 and run["bound_source"] == "the largest reward observed"
     assert run["over"] is False and out["verdict"] == "stable"
     assert run["fell_back"] is None  # no evaluations beside a bare file
+    assert not out["advice"].startswith("No run reached the threshold")  # none was read, so none is claimed
     assert out["next"] == "sb3-tedqn train --algo dqn --env CartPole-v1 -params layer_norm:True"
     # --r-max: a bound under the values turns the verdict and the advice
     low = diagnose_json([str(sb3_file), "--env", "CartPole-v1", "--r-max", str(expected * 0.01 / 2)], capsys)
