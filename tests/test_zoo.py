@@ -346,6 +346,27 @@ def test_minatar_settings_resolve_for_every_game(game, tmp_path):
     assert entry["train_freq"] == 4 and entry["n_timesteps"] == 1_000_000
 
 
+def test_train_with_the_recommended_setting_on_a_minatar_game(tmp_path, monkeypatch):
+    """`sb3-tedqn train --algo tedqn --env MinAtar/Breakout-v1 --setting recommended`: the entry the zoo gets is
+    the recommended MinAtar arm (control: without --setting, the MinAtar baseline's own entry)."""
+    import tempfile
+
+    from sb3_tedqn.cli import prepare_train_argv
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+
+    def entry(*extra: str) -> dict:
+        argv = prepare_train_argv(["--algo", "tedqn", "--env", "MinAtar/Breakout-v1", *extra])
+        return yaml.safe_load(Path(argv[argv.index("-conf") + 1]).read_text())["MinAtar/Breakout-v1"]
+
+    recommended = entry("--setting", "recommended")
+    assert recommended["target_decay"] == 0.2 and "layer_norm': True" in recommended["policy_kwargs"]
+    assert recommended["train_freq"] == 4 and recommended["n_timesteps"] == 1_000_000
+    baseline = entry()
+    assert baseline["target_decay"] == 1.0 and "layer_norm" not in baseline["policy_kwargs"]
+    assert baseline["train_freq"] == 1
+
+
 def test_compare_checks_a_minatar_game_in_a_fresh_process():
     """`sb3-tedqn compare --env MinAtar/...` validates the env before anything else imports MinAtar (a process
     where nothing has registered its envs, as in a user's shell); an unknown id still fails (control)."""
