@@ -85,3 +85,37 @@ def test_the_guides_picture_is_drawn_from_the_diagnosis_rules(tmp_path):
     assert shown == ["sb3-tedqn", "train", "--algo", "tedqn", "--env", "ENV"] and flag == "--setting"
     for env in ("CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3"):
         assert load_entry(hyperparams_file("tedqn"), env, setting)["target_decay"] == 0.2
+
+
+def prose_paragraphs(text: str) -> list[str]:
+    """The paragraphs of a Markdown page outside its code blocks, tables and pictures."""
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    blocks = [block.strip() for block in re.split(r"\n\s*\n", text)]
+    return [b for b in blocks if b and not b.startswith(("|", "![", "#"))]
+
+
+def test_no_readme_paragraph_runs_over_100_words():
+    long = [p[:60] for p in prose_paragraphs((ROOT / "README.md").read_text()) if len(p.split()) > 100]
+    assert not long, long
+    # control: two paragraphs run together are caught
+    joined = "\n\n".join(prose_paragraphs((ROOT / "README.md").read_text())[:6]).replace("\n\n", " ")
+    assert any(len(p.split()) > 100 for p in prose_paragraphs(joined))
+
+
+def test_the_readmes_first_screen_holds_the_answer():
+    """Within its first 50 lines: the three commands, the recommended setting in code, the three-way choice and the
+    picture."""
+    top = "\n".join((ROOT / "README.md").read_text().splitlines()[:50])
+    for needed in ("make install", "make test", "python examples/quickstart.py", "target_decay=0.2",
+                   "layer_norm=True", "sb3-tedqn diagnose", "docs/_static/diagnosis.png"):  # fmt: skip
+        assert needed in top, needed
+    assert len(re.findall(r"^- \*\*", top, re.M)) == 3  # the three ways to choose
+
+
+def test_the_guides_short_answer_is_three_sentences():
+    text = (ROOT / "docs" / "when.md").read_text()
+    answer = text.split("**Short answer.**", 1)[1].split("```", 1)[0]
+    sentences = re.split(r"(?<=[.)])\s+(?=[A-Z])", answer.strip())
+    assert len(sentences) == 3, sentences
+    commands = text.split("**Short answer.**", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+    assert commands.count("sb3-tedqn diagnose") == 2
