@@ -543,3 +543,37 @@ def test_a_grid_on_a_namespaced_env_id_exports_and_reports(tmp_path, monkeypatch
     monkeypatch.setattr(grid_module, "zoo_name", lambda env: env)
     with pytest.raises(ValueError, match="no zoo log folder"):
         grid_module.export_result(folder, "dqn", "MinAtar/Breakout-v1")
+
+
+def test_the_aggregate_over_tasks_is_the_mean_of_each_tasks_probability(tmp_path):
+    """P(A > B) over four committed grids as tasks: its point is the mean over the tasks of each task's share of
+    (A run, B run) pairs that A wins (ties counting a half), computed here by hand from the runs' result.json; its
+    interval holds it. Control: a grid short of seeds is refused, since the matrix needs the same runs a task."""
+    import shutil
+
+    from sb3_tedqn.compare.aggregate import make_aggregate
+
+    a, b = "tedqn@layer_norm=true,target_decay=0.2", "dqn"
+    names = ["CartPole-v1-adopt-confirm", "Acrobot-v1-adopt-confirm", "MountainCar-v0-adopt-confirm",
+             "LunarLander-v3-adopt-confirm"]  # fmt: skip
+    grids = [ROOT / "docs" / "results" / name for name in names]
+
+    def finals(grid: Path, label: str) -> list[float]:
+        seeds = json.loads((grid / "grid.json").read_text())["seeds"]
+        return [float(np.mean(json.loads((grid / "runs" / label / f"seed{s}" / "result.json").read_text())
+                              ["episode_returns"][-1])) for s in seeds]  # fmt: skip
+
+    shares = []
+    for grid in grids:
+        xs, ys = finals(grid, a), finals(grid, b)
+        shares.append(np.mean([1.0 if x > y else 0.5 if x == y else 0.0 for x in xs for y in ys]))
+    result = make_aggregate(grids, [(a, b)], tmp_path, reps=200)
+    [row] = result["pairs"]
+    assert row["point"] == pytest.approx(np.mean(shares))
+    assert row["ci95"][0] <= row["point"] <= row["ci95"][1] and row["seeds"] == 10
+    assert (tmp_path / "aggregate.md").read_text().count(f"| {a} | {b} |") == 1
+    # control: one grid with a seed's run missing
+    short = shutil.copytree(grids[0], tmp_path / "short")
+    (short / "runs" / b / "seed39" / "status.json").unlink()
+    with pytest.raises(ValueError, match="same number in every task"):
+        make_aggregate([grids[1], short], [(a, b)], tmp_path / "refused", reps=50)

@@ -6,6 +6,7 @@
     sb3-tedqn compare --env CartPole-v1 --algos dqn tedqn tedqn@n_targets=6   # variants of an algorithm
     sb3-tedqn compare ... --backend ray [--address auto]         # each run a Ray task
     sb3-tedqn report runs/cartpole                               # re-render the report, no training
+    sb3-tedqn report runs/all --aggregate runs/a runs/b --pair tedqn dqn   # P(A > B) over several tasks
 """
 
 import argparse
@@ -66,6 +67,14 @@ def _parser() -> argparse.ArgumentParser:
         help="instead: one summary across the GRID folders' report.json (P(TEDQN > X), IQM) into OUT/summary.*",
     )
     report.add_argument(
+        "--aggregate",
+        nargs="+",
+        default=None,
+        metavar="GRID",
+        help="instead: P(A > B) of each --pair over the GRID folders as tasks (rliable, stratified over tasks) "
+        "into OUT/aggregate.*",
+    )
+    report.add_argument(
         "--first-seeds",
         type=int,
         default=None,
@@ -108,6 +117,14 @@ def _report(args: argparse.Namespace) -> None:
         try:
             make_summary(args.summary, args.out)
         except ValueError as error:
+            _fail(str(error))
+        return
+    if args.aggregate:
+        from sb3_tedqn.compare.aggregate import make_aggregate
+
+        try:
+            make_aggregate(args.aggregate, [(a, b) for a, b in args.pair or []], args.out, reps=args.bootstrap_reps)
+        except (ValueError, OSError) as error:
             _fail(str(error))
         return
     if not (Path(args.out) / "grid.json").is_file():
