@@ -577,3 +577,26 @@ def test_the_aggregate_over_tasks_is_the_mean_of_each_tasks_probability(tmp_path
     (short / "runs" / b / "seed39" / "status.json").unlink()
     with pytest.raises(ValueError, match="same number in every task"):
         make_aggregate([grids[1], short], [(a, b)], tmp_path / "refused", reps=50)
+
+
+def test_a_report_with_a_threshold_of_its_own(tmp_path):
+    """`report --threshold X`: the first step at X, for an env with no reward_threshold of its own (MinAtar) or to
+    read another score; checked by hand against each run's evaluations (control: the env's own 475 reads another)."""
+    import shutil
+
+    grid = shutil.copytree(ROOT / "docs" / "results" / "CartPole-v1-confirm", tmp_path / "grid")
+    command = [sys.executable, "-m", "sb3_tedqn", "report", str(grid), "--threshold", "200", "--bootstrap-reps", "50"]
+    out = subprocess.run(command, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert out.returncode == 0, out.stderr[-2000:]
+    report = json.loads((grid / "report.json").read_text())
+    seeds = json.loads((grid / "grid.json").read_text())["seeds"]
+    for label, row in report["table"].items():
+        firsts = []
+        for seed in seeds:
+            saved = json.loads((grid / "runs" / label / f"seed{seed}" / "result.json").read_text())
+            hits = [t for t, s in zip(saved["timesteps"], np.mean(saved["episode_returns"], axis=1), strict=True) if s >= 200]
+            firsts += hits[:1]
+        assert row["threshold"] == 200 and row["reached"] == len(firsts) and sorted(row["reach_steps"]) == sorted(firsts)
+    committed = json.loads((ROOT / "docs" / "results" / "CartPole-v1-confirm" / "report.json").read_text())
+    assert all(row["threshold"] == 475 for row in committed["table"].values())
+    assert any(committed["table"][k]["reach_steps"] != report["table"][k]["reach_steps"] for k in report["table"])

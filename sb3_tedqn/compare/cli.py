@@ -67,6 +67,12 @@ def _parser() -> argparse.ArgumentParser:
         help="instead: one summary across the GRID folders' report.json (P(TEDQN > X), IQM) into OUT/summary.*",
     )
     report.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="the score whose first step the report gives (default: the env's reward_threshold; MinAtar has none)",
+    )
+    report.add_argument(
         "--aggregate",
         nargs="+",
         default=None,
@@ -132,9 +138,9 @@ def _report(args: argparse.Namespace) -> None:
     if args.first_seeds is not None:
         if args.first_seeds < 1:
             _fail(f"--first-seeds must be >= 1, got {args.first_seeds}")
-        make_report(args.out, reps=args.bootstrap_reps, first_seeds=args.first_seeds)
+        make_report(args.out, reps=args.bootstrap_reps, first_seeds=args.first_seeds, threshold=args.threshold)
         return
-    make_report(args.out, reps=args.bootstrap_reps)
+    make_report(args.out, reps=args.bootstrap_reps, threshold=args.threshold)
     if args.pair:
         from sb3_tedqn.compare.report import make_pairs
 

@@ -80,8 +80,10 @@ def _median_min_max(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(values)), "min": float(np.min(values)), "max": float(np.max(values))}
 
 
-def summarise(env: str, runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
-    threshold = gym.spec(env).reward_threshold
+def summarise(env: str, runs: dict[str, list[dict[str, Any]]], threshold: float | None = None) -> dict[str, Any]:
+    """The report's table: per label, the final score, the area, the best policy and the first step at ``threshold``
+    (default: the env's ``reward_threshold``, which MinAtar's games, for one, do not have)."""
+    threshold = gym.spec(env).reward_threshold if threshold is None else float(threshold)
     table: dict[str, Any] = {}
     for algo, seeds in runs.items():
         finals = [float(r["scores"][-1]) for r in seeds]
@@ -360,11 +362,14 @@ def print_table(table: dict[str, Any]) -> None:
               + (f"{imp:+11.1f}%" if imp is not None else f"{'—':>12}"))  # fmt: skip
 
 
-def make_report(out: str | Path, reps: int = 2000, first_seeds: int | None = None) -> dict[str, Any]:
+def make_report(
+    out: str | Path, reps: int = 2000, first_seeds: int | None = None, threshold: float | None = None
+) -> dict[str, Any]:
     """
     Render the report of the finished runs under ``out`` into ``out/report.md``, ``report.json`` and PNGs. With
     ``first_seeds`` N, the report of the grid's first N seeds only (how it read before it grew), into
-    ``report_first<N>.md`` / ``.json``, without figures.
+    ``report_first<N>.md`` / ``.json``, without figures. ``threshold``: the score whose first step is reported
+    (default: the env's ``reward_threshold``).
     """
     out = Path(out)
     grid, runs = collect(out, first_seeds)
@@ -374,7 +379,7 @@ def make_report(out: str | Path, reps: int = 2000, first_seeds: int | None = Non
     every = [run for seeds in runs.values() for run in seeds]
     grid = {**grid, "code_summary": describe([run.get("code") or {} for run in every]),
             "machine_summary": describe_machines([run.get("machine") for run in every])}  # fmt: skip
-    table = summarise(env, runs)
+    table = summarise(env, runs, threshold)
     intervals = interval_estimates(table, reps=reps)
     figures = plot(env, runs, out) if first_seeds is None else []
     q, engaged = q_summary(runs), engage_summary(runs)
