@@ -106,8 +106,13 @@ class Advice:
     params: tuple[str, ...] = ()  # and its -params
 
     def command(self, env_id: str) -> str:
-        params = f" -params {' '.join(self.params)}" if self.params else ""
-        return f"sb3-tedqn train --algo {self.algo} --env {env_id}{params}"
+        return train_command(self.algo, env_id, self.params)
+
+
+def train_command(algo: str, env_id: str, params: Sequence[str] = ()) -> str:
+    """The ``sb3-tedqn train`` command line of ``algo`` on ``env_id`` with ``-params``."""
+    extra = f" -params {' '.join(params)}" if params else ""
+    return f"sb3-tedqn train --algo {algo} --env {env_id}{extra}"
 
 
 ADVICE: dict[str, Advice] = {
@@ -176,10 +181,6 @@ class RunKind:
         return self.algo in ("sb3_dqn", "dqn") and not self.layer_norm
 
 
-def _train(algo: str, env_id: str, params: Sequence[str] = ()) -> str:
-    return Advice("", "", "", "", algo, tuple(params)).command(env_id)
-
-
 def advice_for(verdict: str, kind: RunKind, env_id: str) -> tuple[str, str]:
     """(the advice, the command to run next) for a run of ``kind`` whose diagnosis gave ``verdict``."""
     if kind.is_dqn:
@@ -198,13 +199,13 @@ def advice_for(verdict: str, kind: RunKind, env_id: str) -> tuple[str, str]:
     if kind.algo == "dqn":  # DQN + LayerNorm
         if verdict == "over_bound":
             return (f"{run}: {trouble}. Run TEDQN with its defaults, which beat DQN + LayerNorm where DQN's values "
-                    "passed the bound.", _train("tedqn", env_id))  # fmt: skip
+                    "passed the bound.", train_command("tedqn", env_id))  # fmt: skip
         return (f"{run}: {trouble}. Run the recommended setting (TEDQN with LayerNorm, λ = 0.2), which beat DQN + "
-                "LayerNorm where DQN's score fell back.", _train("tedqn", env_id, RECOMMENDED_PARAMS))  # fmt: skip
+                "LayerNorm where DQN's score fell back.", train_command("tedqn", env_id, RECOMMENDED_PARAMS))  # fmt: skip
     if kind.recommended:
         return (f"{run}: {trouble}. The recommended setting was checked on five low-dimensional settings, where it "
                 "won or tied against DQN; compare it with DQN and DQN + LayerNorm on this task before you keep it.",
                 compare)  # fmt: skip
     return (f"{run}: {trouble}. Run the recommended setting (TEDQN with LayerNorm, λ = 0.2), which did not lose "
             "to DQN on any setting it was checked on and won where DQN was unstable.",
-            _train("tedqn", env_id, RECOMMENDED_PARAMS))  # fmt: skip
+            train_command("tedqn", env_id, RECOMMENDED_PARAMS))  # fmt: skip
