@@ -97,16 +97,17 @@ def _mlp_plan(network: nn.Module) -> _Plan | None:
     space, head, extractor = network.observation_space, network.q_net, network.features_extractor
     if type(head) is not nn.Sequential or not all(type(layer) in _LAYERS for layer in head):
         return None
+    conv: tuple[nn.Conv2d, nn.ReLU] | None = None
     if type(extractor) is FlattenExtractor and not is_image_space(space):
-        flatten, conv = extractor.flatten, None
+        flatten = extractor.flatten
     elif (conv_layers := _conv_layers(extractor)) is not None and not (network.normalize_images and is_image_space(space)):
-        *conv, flatten = conv_layers  # type: ignore[assignment]
-        conv = tuple(conv)  # type: ignore[assignment]
+        conv2d, relu, flatten = conv_layers
+        conv = (conv2d, relu)
     else:
         return None
     if type(flatten) is not nn.Flatten:
         return None
-    return _Plan(network, extractor, flatten, head, tuple(head), conv)  # type: ignore[arg-type]
+    return _Plan(network, extractor, flatten, head, tuple(head), conv)
 
 
 def _plan_holds(plan: _Plan) -> bool:
