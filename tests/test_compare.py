@@ -419,6 +419,39 @@ def test_summary_across_grids_is_rendered_from_their_reports(tmp_path):
     assert "| CartPole-v1 | dqn | 0.86 [0.74, 0.97] | TEDQN better |" in table
 
 
+def test_summary_of_another_candidate_quotes_each_grids_pairs(tmp_path):
+    """With --candidate the summary's P(A > B) are each grid's pairs.json rows of that label, a grid whose arms all
+    carry one override (target_update_interval=10) is matched by its arms without it and named by it, and a grid
+    with no such pair is refused."""
+    from sb3_tedqn.compare.summary import make_summary, shared_overrides
+
+    rec, ln = "tedqn@layer_norm=true,target_decay=0.2", "dqn@layer_norm=true"
+    results = ROOT / "docs" / "results"
+    grids = [results / "CartPole-v1-adopt-confirm", results / "Acrobot-v1-adopt-p10-confirm"]
+    make_summary(grids, tmp_path, candidate=rec, baselines=("dqn", ln), names={rec: "recommended", ln: "DQN + LN"})
+    table = (tmp_path / "summary.md").read_text()
+    assert "| task | vs | P(recommended > it) [95% CI] |" in table
+    for grid, task, prefix in ((grids[0], "CartPole-v1", ""), (grids[1], "Acrobot-v1 (target_update_interval=10)",
+                                                                 "@target_update_interval=10")):  # fmt: skip
+        rows = json.loads((grid / "pairs.json").read_text())["pairs"]
+        a = rec.replace("@", prefix + "," if prefix else "@")
+        arms_ln = ln.replace("@", prefix + ",") if prefix else ln
+        for b, shown in ((f"dqn{prefix}", "dqn"), (arms_ln, "DQN + LN")):  # dqn has no --name: shown by its label
+            row = next(r for r in rows if r["a"] == a and r["b"] == b)
+            reading = "recommended better" if row["ci95"][0] > 0.5 else "recommended worse" if row["ci95"][1] < 0.5 else "tie"
+            assert (f"| {task} | {shown} | {row['point']:.2f} [{row['ci95'][0]:.2f}, {row['ci95'][1]:.2f}] | {reading} | "
+                    f"{row['area_point']:.2f} [{row['area_ci95'][0]:.2f}, {row['area_ci95'][1]:.2f}] |") in table  # fmt: skip
+    assert (tmp_path / "summary.png").stat().st_size > 10_000
+    # the reduction removes only what every label shares
+    assert shared_overrides(["dqn@x=1", "tedqn@x=1,y=2"]) == ({"dqn@x=1": "dqn", "tedqn@x=1,y=2": "tedqn@y=2"}, "x=1")
+    assert shared_overrides(["dqn", "tedqn@x=1"]) == ({"dqn": "dqn", "tedqn@x=1": "tedqn@x=1"}, "")
+    # controls: a grid without pairs.json, and a candidate no pair names
+    with pytest.raises(ValueError, match=r"no pairs\.json"):
+        make_summary([results / "CartPole-v1"], tmp_path / "none", candidate=rec, baselines=("dqn",))
+    with pytest.raises(ValueError, match="holds no pair"):
+        make_summary(grids[:1], tmp_path / "none", candidate="tedqn@n_targets=6", baselines=("dqn",))
+
+
 def _area_by_hand(timesteps, scores):
     """The trapezoid-free area the report uses: each evaluation stands for the steps since the previous one."""
     total, previous = 0.0, 0

@@ -7,6 +7,7 @@
     sb3-tedqn compare ... --backend ray [--address auto]         # each run a Ray task
     sb3-tedqn report runs/cartpole                               # re-render the report, no training
     sb3-tedqn report runs/all --aggregate runs/a runs/b --pair tedqn dqn   # P(A > B) over several tasks
+    sb3-tedqn report runs/all --summary runs/a runs/b            # P(TEDQN > X) per task, one table and figure
 """
 
 import argparse
@@ -67,6 +68,20 @@ def _parser() -> argparse.ArgumentParser:
         help="instead: one summary across the GRID folders' report.json (P(TEDQN > X), IQM) into OUT/summary.*",
     )
     report.add_argument(
+        "--candidate",
+        default=None,
+        metavar="LABEL",
+        help="with --summary: the label in TEDQN's place (its P(LABEL > B) read from each grid's pairs.json)",
+    )
+    report.add_argument(
+        "--baselines", nargs="+", default=None, metavar="B", help="with --summary: the labels compared (default: "
+        "dqn ddqn dsn adqn)"
+    )  # fmt: skip
+    report.add_argument(
+        "--name", nargs=2, action="append", default=None, metavar=("LABEL", "NAME"),
+        help="with --summary: the name a label is shown by (e.g. tedqn@layer_norm=true,target_decay=0.2 recommended)",
+    )  # fmt: skip
+    report.add_argument(
         "--threshold",
         type=float,
         default=None,
@@ -118,10 +133,11 @@ def _fail(message: str) -> NoReturn:
 
 def _report(args: argparse.Namespace) -> None:
     if args.summary:
-        from sb3_tedqn.compare.summary import make_summary
+        from sb3_tedqn.compare.summary import BASELINES, CENTRAL, make_summary
 
         try:
-            make_summary(args.summary, args.out)
+            make_summary(args.summary, args.out, candidate=args.candidate or CENTRAL,
+                         baselines=tuple(args.baselines or BASELINES), names=dict(args.name or []))  # fmt: skip
         except ValueError as error:
             _fail(str(error))
         return

@@ -5,38 +5,92 @@ report has it) on the area under the evaluation curve; each task's IQM of the fi
 the first step at the threshold (median over the seeds that reach it, as a share of the budget).
 ``sb3-tedqn report --summary GRID [GRID ...] --out FOLDER`` writes ``summary.md``,
 ``summary.json`` and ``summary.png`` there.
+
+Another label can stand in TEDQN's place (``--candidate``, against ``--baselines``): its P(A > B) then come from
+each grid's ``pairs.json`` (``sb3-tedqn report GRID --pair A B``), and ``--name LABEL NAME`` names a label in
+the table and the figure, for example the recommended setting::
+
+    sb3-tedqn report OUT --summary GRID ... --candidate tedqn@layer_norm=true,target_decay=0.2 \
+        --baselines dqn dqn@layer_norm=true --name tedqn@layer_norm=true,target_decay=0.2 recommended
 """
 
 import json
 from pathlib import Path
 from typing import Any
 
+from sb3_tedqn.compare.grid import _split_top_level
+
 BASELINES = ("dqn", "ddqn", "dsn", "adqn")
+#: the label whose P(it > baseline) every report.json holds (the report's central algorithm)
+CENTRAL = "tedqn"
 
 
-def collect_summary(grids: list[Path]) -> dict[str, Any]:
+def shared_overrides(labels: list[str]) -> tuple[dict[str, str], str]:
+    """
+    ({label: the label without the overrides every label of the grid has}, those overrides): a grid run with one
+    change for all its arms (``dqn@target_update_interval=10``, ``tedqn@target_update_interval=10,layer_norm=true``)
+    compares the same arms as one without it (``dqn``, ``tedqn@layer_norm=true``).
+    """
+    parts = {label: label.partition("@") for label in labels}
+    items = {label: _split_top_level(spec) for label, (_, _, spec) in parts.items()}
+    common = [item for item in items[labels[0]] if all(item in rest for rest in items.values())] if labels else []
+    reduced = {}
+    for label, (algo, _, _) in parts.items():
+        rest = [item for item in items[label] if item not in common]
+        reduced[label] = f"{algo}@{','.join(rest)}" if rest else algo
+    return reduced, ",".join(common)
+
+
+def _pairs_of(
+    grid: Path, candidate: str, baselines: tuple[str, ...], reduced: dict[str, str]
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """P(candidate > b) on the final score and on the area, for each baseline b, from ``grid/pairs.json``."""
+    path = grid / "pairs.json"
+    if not path.is_file():
+        raise ValueError(f"--summary: no pairs.json in {grid} (render it with: sb3-tedqn report {grid} --pair {candidate} B)")
+    rows = {reduced.get(row["b"], row["b"]): row for row in json.loads(path.read_text())["pairs"]
+            if reduced.get(row["a"], row["a"]) == candidate}  # fmt: skip
+    if not rows.keys() & set(baselines):
+        raise ValueError(f"--summary: {path} holds no pair of {candidate!r} against any of {', '.join(baselines)}")
+    final = {b: {"point": rows[b]["point"], "ci95": rows[b]["ci95"]} for b in baselines if b in rows}
+    area = {b: {"point": rows[b]["area_point"], "ci95": rows[b]["area_ci95"]} for b in baselines if b in rows}
+    return final, area
+
+
+def collect_summary(
+    grids: list[Path], candidate: str = CENTRAL, baselines: tuple[str, ...] = BASELINES, names: dict[str, str] | None = None
+) -> dict[str, Any]:
     tasks = []
     for grid in grids:
         report = json.loads((grid / "report.json").read_text())
-        intervals, table = report["intervals"], report["table"]
-        poi = intervals.get("probability_of_improvement", {})
-        poi_area = intervals.get("probability_of_improvement_area", {})
-        shown = [label for label in ("tedqn", *BASELINES) if label in table]
+        reduced, shared = shared_overrides(list(report["table"]))
+        table = {reduced[label]: row for label, row in report["table"].items()}
+        intervals = {key: {reduced.get(k, k): v for k, v in value.items()} for key, value in report["intervals"].items()}
+        if candidate == CENTRAL:
+            poi = intervals.get("probability_of_improvement", {})
+            poi_area = intervals.get("probability_of_improvement_area", {})
+        else:
+            poi, poi_area = _pairs_of(grid, candidate, baselines, reduced)
+        shown = [label for label in (candidate, *baselines) if label in table]
         tasks.append({
             "env": report["env"],
             "grid": grid.name,
+            "shared": shared,
             "seeds": {label: row["seeds"] for label, row in table.items()},
-            "poi": {b: poi[b] for b in BASELINES if b in poi},
-            "poi_area": {b: poi_area[b] for b in BASELINES if b in poi_area},
-            "iqm": {label: intervals["iqm"][label] for label in ("tedqn", *BASELINES) if label in intervals["iqm"]},
+            "poi": {b: poi[b] for b in baselines if b in poi},
+            "poi_area": {b: poi_area[b] for b in baselines if b in poi_area},
+            "iqm": {label: intervals["iqm"][label] for label in shown if label in intervals["iqm"]},
             "first_step": {label: _first_step(table[label]) for label in shown},
         })  # fmt: skip
-    envs = [task["env"] for task in tasks]
+    keys = [(task["env"], task["shared"]) for task in tasks]
     for task in tasks:  # a task run in two grids (a confirmation on fresh seeds) is told apart by the grid's name
+        name = f"{task['env']} ({task['shared']})" if task["shared"] else task["env"]
         suffix = task["grid"].removeprefix(task["env"]).strip("-_ ") or task["grid"]
-        alone = envs.count(task["env"]) == 1 or task["grid"] == task["env"]
-        task["label"] = task["env"] if alone else f"{task['env']} ({suffix})"
-    return {"tasks": tasks}
+        alone = keys.count((task["env"], task["shared"])) == 1 or task["grid"] == task["env"]
+        task["label"] = name if alone else f"{name} ({suffix})"
+    names = {CENTRAL: "TEDQN", **(names or {})}
+    return {"candidate": candidate, "names": {label: names.get(label, label) for label in (candidate, *baselines)},
+            "tasks": tasks}  # fmt: skip
 
 
 def _first_step(row: dict[str, Any]) -> dict[str, Any] | None:
@@ -48,14 +102,20 @@ def _first_step(row: dict[str, Any]) -> dict[str, Any] | None:
     return {"median": median, "reached": row["reached"], "seeds": row["seeds"], "budget": budget}
 
 
-def verdict(ci: list[float]) -> str:
+def verdict(ci: list[float], name: str = "TEDQN") -> str:
     low, high = ci
-    return "TEDQN better" if low > 0.5 else "TEDQN worse" if high < 0.5 else "tie"
+    return f"{name} better" if low > 0.5 else f"{name} worse" if high < 0.5 else "tie"
 
 
-def speed_verdict(ci: list[float]) -> str:
+def speed_verdict(ci: list[float], name: str = "TEDQN") -> str:
     low, high = ci
-    return "TEDQN faster" if low > 0.5 else "TEDQN slower" if high < 0.5 else "tie"
+    return f"{name} faster" if low > 0.5 else f"{name} slower" if high < 0.5 else "tie"
+
+
+def _names(summary: dict[str, Any]) -> tuple[str, dict[str, str]]:
+    """The candidate's label and the names shown for labels (a summary.json written before names: TEDQN's)."""
+    candidate = summary.get("candidate", CENTRAL)
+    return candidate, {CENTRAL: "TEDQN", **summary.get("names", {})}
 
 
 def _ci(estimate: dict[str, Any] | None, digits: int) -> str:
@@ -72,18 +132,20 @@ def _first(step: dict[str, Any] | None) -> str:
 
 
 def render_summary(summary: dict[str, Any]) -> str:
-    lines = ["| task | vs | P(TEDQN > it) [95% CI] | reading | P(TEDQN > it), area [95% CI] | area reading "
-             "| IQM final, TEDQN [95% CI] | IQM final, it [95% CI] | first step at the threshold, TEDQN / it "
-             "| seeds (TEDQN, it) |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    c, names = _names(summary)
+    n = names.get(c, c)
+    lines = [f"| task | vs | P({n} > it) [95% CI] | reading | P({n} > it), area [95% CI] | area reading "
+             f"| IQM final, {n} [95% CI] | IQM final, it [95% CI] | first step at the threshold, {n} / it "
+             f"| seeds ({n}, it) |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for task in summary["tasks"]:
         iqm, first = task["iqm"], task.get("first_step", {})
         for baseline, poi in task["poi"].items():
             area = task.get("poi_area", {}).get(baseline)
             lines.append(
-                f"| {task['label']} | {baseline} | {_ci(poi, 2)} | {verdict(poi['ci95'])} | {_ci(area, 2)} | "
-                f"{speed_verdict(area['ci95']) if area else '—'} | {_ci(iqm['tedqn'], 1)} | {_ci(iqm[baseline], 1)} | "
-                f"{_first(first.get('tedqn'))} / {_first(first.get(baseline))} | "
-                f"{task['seeds']['tedqn']}, {task['seeds'][baseline]} |"
+                f"| {task['label']} | {names.get(baseline, baseline)} | {_ci(poi, 2)} | {verdict(poi['ci95'], n)} | "
+                f"{_ci(area, 2)} | {speed_verdict(area['ci95'], n) if area else '—'} | {_ci(iqm[c], 1)} | "
+                f"{_ci(iqm[baseline], 1)} | {_first(first.get(c))} / {_first(first.get(baseline))} | "
+                f"{task['seeds'][c]}, {task['seeds'][baseline]} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -95,9 +157,14 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     tasks = summary["tasks"]
+    c, shown_as = _names(summary)
     fig, axes = plt.subplots(1, 3, figsize=(15, 0.9 + 0.55 * sum(len(t["poi"]) for t in tasks)),
                              gridspec_kw={"width_ratios": [3, 2, 1.4]}, layout="constrained")  # fmt: skip
     colors = {"dqn": "tab:blue", "ddqn": "tab:orange", "dsn": "tab:green", "adqn": "tab:purple"}
+    spare = iter(["tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:grey"])
+    for baseline in dict.fromkeys(b for task in tasks for b in task["poi"]):  # other labels: the next free colours
+        if baseline not in colors:
+            colors[baseline] = next(spare, "grey")
     labels, y = [], 0
     for task in tasks:
         for baseline, poi in task["poi"].items():
@@ -109,11 +176,16 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
                 axes[0].plot([low, high], [y + offset, y + offset], color=colors[baseline], linewidth=5,
                              alpha=0.6 if style == "-" else 0.35, linestyle=style, solid_capstyle="butt")  # fmt: skip
                 axes[0].plot([estimate["point"]], [y + offset], "k|", markersize=10)
-            labels.append(f"{task['label']} vs {baseline} ({task['seeds']['tedqn']}/{task['seeds'][baseline]} seeds)")
+            seeds = f"{task['seeds'][c]}/{task['seeds'][baseline]} seeds"
+            labels.append(f"{task['label']} vs {shown_as.get(baseline, baseline)} ({seeds})")
             y += 1
     axes[0].axvline(0.5, color="grey", linestyle="--")
-    axes[0].set(xlim=(0, 1), yticks=range(len(labels)), yticklabels=labels,
-                xlabel="P(TEDQN > baseline), 95% CI\n(upper bar: final score; lower, dotted: area)")  # fmt: skip
+    axes[0].set(
+        xlim=(0, 1),
+        yticks=range(len(labels)),
+        yticklabels=labels,
+        xlabel=f"P({shown_as.get(c, c)} > baseline), 95% CI\n(upper bar: final score; lower, dotted: area)",
+    )
     axes[0].invert_yaxis()
     for row, task in enumerate(tasks):  # IQM, scaled per task to [0, 1] by the task's own range of points
         names = list(task["iqm"])
@@ -123,15 +195,16 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
         for offset, name in enumerate(names):
             a, b = task["iqm"][name]["ci95"]
             yy = row + (offset - (len(names) - 1) / 2) * 0.15
-            color = "black" if name == "tedqn" else colors.get(name, "grey")
+            color = "black" if name == c else colors.get(name, "grey")
             axes[1].plot([(a - low) / span, (b - low) / span], [yy, yy], color=color, linewidth=4, alpha=0.6)
             axes[1].plot([(points[offset] - low) / span], [yy], "|", color=color, markersize=10)
     axes[1].set(yticks=range(len(tasks)), yticklabels=[t["label"] for t in tasks],
                 xlabel="IQM final score, 95% CI\n(scaled per task)")  # fmt: skip
     axes[1].invert_yaxis()
-    handles = [plt.Line2D([], [], color="black", linewidth=4, label="tedqn")]
-    handles += [plt.Line2D([], [], color=c, linewidth=4, label=n) for n, c in colors.items()]
-    axes[1].legend(handles=handles, loc="lower right", fontsize=8)
+    shown = dict.fromkeys(b for task in tasks for b in task["poi"])
+    handles = [plt.Line2D([], [], color="black", linewidth=4, label=shown_as.get(c, c))]
+    handles += [plt.Line2D([], [], color=colors[b], linewidth=4, label=shown_as.get(b, b)) for b in shown]
+    axes[1].legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, fontsize=8)  # above, clear of rows
     for row, task in enumerate(tasks):  # the first step at the threshold, as a share of the budget
         names = list(task.get("first_step", {}))
         for offset, name in enumerate(names):
@@ -139,24 +212,30 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
             if step is None:
                 continue
             yy = row + (offset - (len(names) - 1) / 2) * 0.15
-            color = "black" if name == "tedqn" else colors.get(name, "grey")
+            color = "black" if name == c else colors.get(name, "grey")
             if step["median"] is None:  # no seed reached the threshold: a cross past the budget
                 axes[2].plot([1.08], [yy], "x", color=color, markersize=6)
             else:
                 axes[2].plot([step["median"] / step["budget"]], [yy], "o", color=color, markersize=5)
     axes[2].set(xlim=(0, 1.12), yticks=range(len(tasks)), yticklabels=[],
-                xlabel="first step at the threshold\n(median, share of the budget;\nx: no seed reached it)")  # fmt: skip
+                xlabel="first step at the\nthreshold (median,\nshare of the budget;\nx: no seed reached it)")  # fmt: skip
     axes[2].invert_yaxis()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def make_summary(grids: list[str | Path], out: str | Path) -> dict[str, Any]:
+def make_summary(
+    grids: list[str | Path],
+    out: str | Path,
+    candidate: str = CENTRAL,
+    baselines: tuple[str, ...] = BASELINES,
+    names: dict[str, str] | None = None,
+) -> dict[str, Any]:
     out = Path(out)
     missing = [str(g) for g in grids if not (Path(g) / "report.json").is_file()]
     if missing:
         raise ValueError(f"--summary: no report.json in {', '.join(missing)} (render each grid's report first)")
-    summary = collect_summary([Path(g) for g in grids])
+    summary = collect_summary([Path(g) for g in grids], candidate, tuple(baselines), names)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "summary.md").write_text(render_summary(summary))
