@@ -310,6 +310,25 @@ def test_q_summary_gap_over_the_run():
     assert summary["dqn"]["predicted_q"] == [4.0, 0.0] and summary["dqn"]["discounted_return"] == [3.0, 4.0]
 
 
+def test_the_highest_held_out_q_of_each_run_against_the_bound():
+    """Each seed's highest held-out max Q over its diagnostics (a NaN, a diverged network, counts as infinite), and
+    the report's count of seeds above the bound; control: the last diagnostic alone would count none."""
+    from sb3_tedqn.compare.report import _peak_lines, q_summary
+
+    def run(heldout):
+        n = len(heldout)
+        return {"q": {"timesteps": list(range(n)), "heldout_q": heldout, "predicted_q": [0.0] * n,
+                      "discounted_return": [0.0] * n}}  # fmt: skip
+
+    runs = {"dqn": [run([5.0, 150.0, 40.0]), run([1.0, 2.0]), run([3.0, float("nan"), 9.0])]}
+    summary = q_summary(runs)
+    assert summary["dqn"]["heldout_q_peak"] == [150.0, 2.0, float("inf")]
+    assert max(summary["dqn"]["heldout_q"]) < 100  # the last diagnostics are all under the bound
+    lines = _peak_lines(summary, value_bound=100.0)
+    assert "| dqn | 150.0 [2.0, inf] | 2/3 |" in lines
+    assert "| dqn | 150.0 [2.0, inf] |" in _peak_lines(summary, value_bound=None)
+
+
 def test_sweep_report_over_a_hyperparameter(tmp_path):
     """Per line and value: IQM, share of seeds over the value bound, member spread; from the committable files."""
     from sb3_tedqn.compare.sweep import make_sweep_report
@@ -633,3 +652,27 @@ def test_a_report_with_a_threshold_of_its_own(tmp_path):
     committed = json.loads((ROOT / "docs" / "results" / "CartPole-v1-confirm" / "report.json").read_text())
     assert all(row["threshold"] == 475 for row in committed["table"].values())
     assert any(committed["table"][k]["reach_steps"] != report["table"][k]["reach_steps"] for k in report["table"])
+
+
+def test_pairs_of_a_minatar_grid_in_a_process_that_never_registered_minatar(tmp_path, monkeypatch):
+    """The pairs and the aggregate of a MinAtar grid read its env's threshold without MinAtar registered first (they
+    raised gymnasium's NamespaceNotFound); an env this Python does not know has no threshold rather than an error."""
+    import shutil
+
+    import gymnasium as gym
+
+    from sb3_tedqn.compare.report import env_threshold, make_pairs
+
+    pytest.importorskip("minatar")
+    for key in [k for k in gym.envs.registry if k.startswith("MinAtar/")]:
+        monkeypatch.delitem(gym.envs.registry, key)
+    grid = shutil.copytree(ROOT / "docs" / "results" / "MinAtar-Breakout-v1", tmp_path / "grid")
+    rec = "tedqn@layer_norm=true,target_decay=0.2"
+    row = make_pairs(grid, [(rec, "dqn")], reps=50)["pairs"][0]
+    finals = []
+    for status in sorted((grid / "runs" / "dqn").glob("seed*/result.json")):
+        finals.append(np.mean(json.loads(status.read_text())["episode_returns"][-1]))
+    assert row["final_b"]["mean"] == pytest.approx(np.mean(finals)) and row["seeds_b"] == len(finals)
+    assert env_threshold("MinAtar/Breakout-v1") is None  # registered now; MinAtar's games have no threshold
+    assert env_threshold("CartPole-v1") == 475.0
+    assert env_threshold("NoSuchNamespace/NoSuchEnv-v0") is None

@@ -121,7 +121,8 @@ def _parser() -> argparse.ArgumentParser:
         "--value-bound",
         type=float,
         default=None,
-        help="with --sweep: r_max / (1 - gamma), above which a held-out max Q counts as diverged",
+        help="r_max / (1 - gamma), the bound on true values: the report counts the seeds whose held-out max Q "
+        "passed it (with --sweep: counts as diverged)",
     )
     return parser
 
@@ -154,9 +155,10 @@ def _report(args: argparse.Namespace) -> None:
     if args.first_seeds is not None:
         if args.first_seeds < 1:
             _fail(f"--first-seeds must be >= 1, got {args.first_seeds}")
-        make_report(args.out, reps=args.bootstrap_reps, first_seeds=args.first_seeds, threshold=args.threshold)
+        make_report(args.out, reps=args.bootstrap_reps, first_seeds=args.first_seeds, threshold=args.threshold,
+                    value_bound=args.value_bound)  # fmt: skip
         return
-    make_report(args.out, reps=args.bootstrap_reps, threshold=args.threshold)
+    make_report(args.out, reps=args.bootstrap_reps, threshold=args.threshold, value_bound=args.value_bound)
     if args.pair:
         from sb3_tedqn.compare.report import make_pairs
 

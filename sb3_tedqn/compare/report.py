@@ -80,10 +80,23 @@ def _median_min_max(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(values)), "min": float(np.min(values)), "max": float(np.max(values))}
 
 
+def env_threshold(env: str) -> float | None:
+    """The env's ``reward_threshold``; none for an env this Python cannot find (a grid's files read where its env
+    is not installed), whose report then gives no first step unless given a threshold."""
+    if env.startswith("MinAtar/"):
+        from sb3_tedqn.minatar import register_minatar_envs
+
+        register_minatar_envs()  # MinAtar's package does not register its games with gymnasium itself
+    try:
+        return gym.spec(env).reward_threshold
+    except gym.error.Error:
+        return None
+
+
 def summarise(env: str, runs: dict[str, list[dict[str, Any]]], threshold: float | None = None) -> dict[str, Any]:
     """The report's table: per label, the final score, the area, the best policy and the first step at ``threshold``
     (default: the env's ``reward_threshold``, which MinAtar's games, for one, do not have)."""
-    threshold = gym.spec(env).reward_threshold if threshold is None else float(threshold)
+    threshold = env_threshold(env) if threshold is None else float(threshold)
     table: dict[str, Any] = {}
     for algo, seeds in runs.items():
         finals = [float(r["scores"][-1]) for r in seeds]
@@ -132,7 +145,14 @@ def q_summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             summary[algo]["gap_over_run"] = [
                 float(np.mean(np.subtract(q["predicted_q"], q["discounted_return"]))) for q in histories
             ]
+            summary[algo]["heldout_q_peak"] = [_peak(q["heldout_q"]) for q in histories]
     return summary
+
+
+def _peak(values: list[float]) -> float:
+    """The highest of a run's held-out max Q; a non-finite one (a diverged network) counts as infinite."""
+    array = np.asarray(values, dtype=float)
+    return float(np.max(np.where(np.isfinite(array), array, np.inf)))
 
 
 #: The per-run measures that get interval estimates: the key of their per-seed values in a table row, and the
@@ -221,6 +241,7 @@ def render_markdown(
     figures: list[str],
     q: dict[str, Any],
     engaged: dict[str, Any] | None = None,
+    value_bound: float | None = None,
 ) -> str:
     threshold = next(iter(table.values()))["threshold"] if table else None
     lines = [f"# {env}: {', '.join(table)}", "",
@@ -266,6 +287,7 @@ def render_markdown(
             lines.append(f"| {algo} | {_median_range(held)} | {_median_range(gap)} | {_median_range(run_gap)} |")
         lines += ["", "Mean over the run: each seed's predicted − actual gap averaged over all its diagnostics "
                   "(one every q_eval_freq steps), then the median and range over seeds.", ""]  # fmt: skip
+        lines += _peak_lines(q, value_bound)
     if engaged:
         lines += ["Engagement (`engage=...`): the seeds whose rule engaged the ensemble, the step at which it did, and "
                   "the check that engaged it:", "",
@@ -278,6 +300,22 @@ def render_markdown(
         lines.append("")
     lines += [f"![{Path(f).stem}]({Path(f).name})" for f in figures]
     return "\n".join(lines) + "\n"
+
+
+def _peak_lines(q: dict[str, Any], value_bound: float | None) -> list[str]:
+    """The highest held-out max Q of each seed over its run, and (with a bound on true values) how many passed it."""
+    peaks = {algo: np.asarray(values["heldout_q_peak"]) for algo, values in q.items() if "heldout_q_peak" in values}
+    if not peaks:
+        return []
+    bound = "" if value_bound is None else f" | seeds above the bound {value_bound:g} at a diagnostic"
+    lines = ["The held-out max Q at its highest over each run (every diagnostic, not only the last)"
+             + ("" if value_bound is None else f", against the bound on true values r_max / (1 − γ) = {value_bound:g}")
+             + ":", "", f"| algorithm | highest held-out max Q: median [min, max]{bound} |",
+             "|---|---|" + ("---|" if bound else "")]  # fmt: skip
+    for algo, peak in peaks.items():
+        over = "" if value_bound is None else f" | {int(np.sum(peak > value_bound))}/{len(peak)}"
+        lines.append(f"| {algo} | {_median_range(peak)}{over} |")
+    return [*lines, ""]
 
 
 def _interval(estimate: dict[str, Any] | None, digits: int) -> str:
@@ -363,13 +401,18 @@ def print_table(table: dict[str, Any]) -> None:
 
 
 def make_report(
-    out: str | Path, reps: int = 2000, first_seeds: int | None = None, threshold: float | None = None
+    out: str | Path,
+    reps: int = 2000,
+    first_seeds: int | None = None,
+    threshold: float | None = None,
+    value_bound: float | None = None,
 ) -> dict[str, Any]:
     """
     Render the report of the finished runs under ``out`` into ``out/report.md``, ``report.json`` and PNGs. With
     ``first_seeds`` N, the report of the grid's first N seeds only (how it read before it grew), into
     ``report_first<N>.md`` / ``.json``, without figures. ``threshold``: the score whose first step is reported
-    (default: the env's ``reward_threshold``).
+    (default: the env's ``reward_threshold``). ``value_bound``: r_max / (1 − γ), against which each seed's highest
+    held-out max Q is counted.
     """
     out = Path(out)
     grid, runs = collect(out, first_seeds)
@@ -384,9 +427,11 @@ def make_report(
     figures = plot(env, runs, out) if first_seeds is None else []
     q, engaged = q_summary(runs), engage_summary(runs)
     name = "report" if first_seeds is None else f"report_first{first_seeds}"
-    (out / f"{name}.md").write_text(render_markdown(env, grid, table, intervals, figures, q, engaged))
+    (out / f"{name}.md").write_text(render_markdown(env, grid, table, intervals, figures, q, engaged, value_bound))
     report = {"env": env, "grid": grid, "table": table, "intervals": intervals, "q_values": q,
               "figures": [Path(f).name for f in figures]}  # fmt: skip
+    if value_bound is not None:
+        report["value_bound"] = value_bound
     if engaged:
         report["engage"] = engaged
     (out / f"{name}.json").write_text(json.dumps(report, indent=2))
