@@ -152,38 +152,6 @@ def _read_data(model_file: Path, env_id: str) -> tuple[dict[str, Any], dict[str,
     return data, custom
 
 
-def run_kind(model: Any) -> instability.RunKind:
-    """What made the run, read from the loaded model: SB3's DQN, or this package's class with its settings."""
-    from stable_baselines3 import DQN as SB3DQN
-
-    from sb3_tedqn import TEDQN
-    from sb3_tedqn.tedqn import DEFAULT_TARGET_MIX
-
-    if not isinstance(model, TEDQN):
-        name = "stable_baselines3.DQN" if type(model) is SB3DQN else type(model).__name__
-        return instability.RunKind("sb3_dqn", f"DQN ({name})")
-    # which class of the family the arguments make (the file is loaded as TEDQN, whichever class saved it)
-    mix = {k: float(v) for k, v in dict(model.target_mix).items() if float(v) > 0}
-    k = int(model.n_targets)
-    decay = None if callable(model.target_decay) else float(model.target_decay)  # a schedule of λ: no fixed value
-    single = next(iter(mix)) if len(mix) == 1 else None
-    if k == 1:
-        algo = {"dqn": "dqn", "ddqn": "ddqn", "sarsa": "dsn"}.get(single or "", "edqn")
-    else:
-        algo = "adqn" if single == "dqn" and decay == 1.0 else "tedqn"
-    layer_norm = bool(getattr(model.policy, "layer_norm", False))
-    ln = " + LayerNorm" if layer_norm else ""
-    if algo != "tedqn":
-        name = {"dqn": "DQN", "ddqn": "DDQN", "dsn": "DSN", "edqn": "EDQN", "adqn": f"ADQN (K = {k})"}[algo]
-        return instability.RunKind(algo, f"{name}{ln}", layer_norm=layer_norm)
-    default = dict(DEFAULT_TARGET_MIX)
-    same_mix = mix.keys() == default.keys() and all(abs(mix[key] - default[key]) < 1e-9 for key in mix)
-    recommended = layer_norm and k == 3 and decay == 0.2 and same_mix
-    what = f"TEDQN (K = {k}, λ = {'scheduled' if decay is None else f'{decay:g}'}{', LayerNorm' if layer_norm else ''}"
-    what += ": the recommended setting)" if recommended else ")"
-    return instability.RunKind("tedqn", what, layer_norm=layer_norm, recommended=recommended)
-
-
 def load_model(model_file: Path, env_id: str) -> Any:
     """The saved model, read by the class that wrote it: SB3's own DQN or this package's algorithms. A file saved
     by SB3 1.x (its spaces pickled with ``gym``) is read with ``--env``'s spaces, as SB3's ``custom_objects``
@@ -265,7 +233,7 @@ def diagnose_model(model_file: Path, env_id: str, r_max: float | None, threshold
     from sb3_tedqn.callbacks import greedy_episodes, heldout_states, max_q
 
     model = load_model(model_file, env_id)
-    kind = run_kind(model)
+    kind = instability.run_kind(model)
     env = gym.make(env_id)
     if env.observation_space.shape != model.observation_space.shape:
         raise DiagnoseError(f"{model_file}: its observations {model.observation_space} are not {env_id}'s")

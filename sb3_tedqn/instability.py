@@ -20,6 +20,7 @@ algorithm (``advice_for``):
 
 import dataclasses
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -179,6 +180,38 @@ class RunKind:
     def is_dqn(self) -> bool:
         """A DQN run without LayerNorm: what the rules and ADVICE were measured on."""
         return self.algo in ("sb3_dqn", "dqn") and not self.layer_norm
+
+
+def run_kind(model: Any) -> RunKind:
+    """What made the run, read from the loaded model: SB3's DQN, or this package's class with its settings."""
+    from stable_baselines3 import DQN as SB3DQN
+
+    from sb3_tedqn import TEDQN
+    from sb3_tedqn.tedqn import DEFAULT_TARGET_MIX
+
+    if not isinstance(model, TEDQN):
+        name = "stable_baselines3.DQN" if type(model) is SB3DQN else type(model).__name__
+        return RunKind("sb3_dqn", f"DQN ({name})")
+    # which class of the family the arguments make (the file is loaded as TEDQN, whichever class saved it)
+    mix = {k: float(v) for k, v in dict(model.target_mix).items() if float(v) > 0}
+    k = int(model.n_targets)
+    decay = None if callable(model.target_decay) else float(model.target_decay)  # a schedule of λ: no fixed value
+    single = next(iter(mix)) if len(mix) == 1 else None
+    if k == 1:
+        algo = {"dqn": "dqn", "ddqn": "ddqn", "sarsa": "dsn"}.get(single or "", "edqn")
+    else:
+        algo = "adqn" if single == "dqn" and decay == 1.0 else "tedqn"
+    layer_norm = bool(getattr(model.policy, "layer_norm", False))
+    ln = " + LayerNorm" if layer_norm else ""
+    if algo != "tedqn":
+        name = {"dqn": "DQN", "ddqn": "DDQN", "dsn": "DSN", "edqn": "EDQN", "adqn": f"ADQN (K = {k})"}[algo]
+        return RunKind(algo, f"{name}{ln}", layer_norm=layer_norm)
+    default = dict(DEFAULT_TARGET_MIX)
+    same_mix = mix.keys() == default.keys() and all(abs(mix[key] - default[key]) < 1e-9 for key in mix)
+    recommended = layer_norm and k == 3 and decay == 0.2 and same_mix
+    what = f"TEDQN (K = {k}, λ = {'scheduled' if decay is None else f'{decay:g}'}{', LayerNorm' if layer_norm else ''}"
+    what += ": the recommended setting)" if recommended else ")"
+    return RunKind("tedqn", what, layer_norm=layer_norm, recommended=recommended)
 
 
 def advice_for(verdict: str, kind: RunKind, env_id: str) -> tuple[str, str]:

@@ -94,6 +94,25 @@ def test_an_ensemble_over_the_bound_is_told_to_slow_its_target_updates(tmp_path)
     assert "--algo tedqn" not in str(warning.message)
 
 
+def test_a_single_target_run_of_another_class_gets_the_advice_that_fits_it(tmp_path):
+    """DQN + LayerNorm and DDQN over the bound are not told DQN's fix: DQN + LayerNorm is told TEDQN's defaults, DDQN
+    the recommended setting; control: this package's DQN (SB3's maths) gets DQN's, as SB3's DQN does."""
+    from sb3_tedqn import DDQN, DQN
+
+    class DQNLayerNorm(DQN):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, policy_kwargs=dict(layer_norm=True), **kwargs)
+
+    _, _, [plain] = run(tmp_path / "dqn", algo=DQN, value_bound=-1e9)
+    _, _, [sb3] = run(tmp_path / "sb3", value_bound=-1e9)
+    assert str(plain.message).split("diverging. ")[1] == str(sb3.message).split("diverging. ")[1]
+    _, _, [ln] = run(tmp_path / "ln", algo=DQNLayerNorm, value_bound=-1e9)
+    assert "This DQN + LayerNorm run" in str(ln.message) and "TEDQN with its defaults" in str(ln.message)
+    assert "Next: sb3-tedqn train --algo tedqn --env CartPole-v1" in str(ln.message)
+    _, _, [ddqn] = run(tmp_path / "ddqn", algo=DDQN, value_bound=-1e9)
+    assert "This DDQN run" in str(ddqn.message) and "layer_norm:True target_decay:0.2" in str(ddqn.message)
+
+
 def test_from_a_zoo_yaml_entry(tmp_path, capsys):
     """The callback, with a bound (one every value passes), from an RL Zoo YAML entry: the run warns and logs
     over_bound to tensorboard."""
