@@ -354,13 +354,17 @@ def _bit_flipping_env():
 
 
 @pytest.mark.parametrize(
-    "case", ["n_steps", "vec_normalize", "her", "subproc", "subproc_without_env_state", "per_dueling", "per_reset_priorities"]
-)
+    "case",
+    ["n_steps", "vec_normalize", "her", "subproc", "subproc_without_env_state", "per_dueling", "per_reset_priorities",
+     "minatar"],
+)  # fmt: skip
 def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
     """Other buffers and env wrappers: an in-process resume from a mid-run checkpoint ends as the whole run. A
     SubprocVecEnv's sub-envs are saved and restored through its workers; prioritized replay's priorities travel
     in the checkpoint. Controls: the same checkpoint with its env state removed resumes with reset envs, says so,
-    and differs; so does a prioritized run whose priorities are reset to uniform after loading."""
+    and differs; so does a prioritized run whose priorities are reset to uniform after loading. MinAtar: the MinAtar
+    study's recommended arm (CnnPolicy, MinAtarCNN, LayerNorm, centered RMSprop, K = 3, λ = 0.2, a gradient step
+    every 4 frames) on Breakout with its sticky actions, as the study's stopped runs resumed."""
     from stable_baselines3 import HerReplayBuffer
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
@@ -370,6 +374,11 @@ def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
     th.set_num_threads(1)
 
     def make_env():
+        if case == "minatar":
+            from sb3_tedqn.minatar import register_minatar_envs
+
+            register_minatar_envs()
+            return make_vec_env("MinAtar/Breakout-v1", n_envs=1, seed=0)
         if case == "her":
             return DummyVecEnv([_bit_flipping_env])
         if case.startswith("subproc"):
@@ -385,7 +394,14 @@ def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
         kwargs.update(replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=dict(n_sampled_goal=2))
     if case.startswith("per"):
         kwargs.update(replay_buffer_class=PrioritizedReplayBuffer, policy_kwargs=dict(net_arch=[16], dueling=True))
-    policy = "MultiInputPolicy" if case == "her" else "MlpPolicy"
+    if case == "minatar":
+        from sb3_tedqn.minatar import MinAtarCNN
+
+        rmsprop = dict(alpha=0.95, momentum=0.95, eps=0.01, centered=True)
+        kwargs.update(train_freq=4, target_decay=0.2, policy_kwargs=dict(
+            net_arch=[32], features_extractor_class=MinAtarCNN, normalize_images=False, layer_norm=True,
+            optimizer_class=th.optim.RMSprop, optimizer_kwargs=rmsprop))  # fmt: skip
+    policy = {"her": "MultiInputPolicy", "minatar": "CnnPolicy"}.get(case, "MlpPolicy")
     env = make_env()
     full = TEDQN(policy, env, **kwargs)
     full.learn(1_200)
@@ -416,6 +432,9 @@ def test_resume_in_process_equals_the_uninterrupted_run(tmp_path, case):
     assert all(same) == (case not in ("subproc_without_env_state", "per_reset_priorities"))
     if case == "per_dueling":
         assert np.array_equal(full.replay_buffer.tree.leaves, resumed.replay_buffer.tree.leaves)
+    if case == "minatar":  # control: the run trained (its parameters left their initial values)
+        fresh = TEDQN(policy, make_env(), **kwargs).policy.state_dict().values()
+        assert not all(th.equal(a, b) for a, b in zip(full.policy.state_dict().values(), fresh, strict=True))
 
 
 def test_an_atari_env_is_restored_mid_episode():
