@@ -624,6 +624,7 @@ def test_the_aggregate_over_tasks_is_the_mean_of_each_tasks_probability(tmp_path
     assert row["point"] == pytest.approx(np.mean(shares))
     assert row["ci95"][0] <= row["point"] <= row["ci95"][1] and row["seeds"] == 10
     assert (tmp_path / "aggregate.md").read_text().count(f"| {a} | {b} |") == 1
+    assert (tmp_path / "learning_curves.png").stat().st_size > 20_000  # a panel a task: curves, held-out max Q
     # control: one grid with a seed's run missing
     short = shutil.copytree(grids[0], tmp_path / "short")
     (short / "runs" / b / "seed39" / "status.json").unlink()

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_tedqn.compare.report import collect, probabilities_of_improvement, reading, summarise
+from sb3_tedqn.compare.report import collect, draw_curves, probabilities_of_improvement, reading, summarise
 
 #: the measures and the key of their per-seed values in a report's table
 MEASURES = {"final": "finals", "area": "areas"}
@@ -80,5 +80,35 @@ def make_aggregate(
     (out / "aggregate.md").write_text("\n".join(lines) + "\n")
     result = {"tasks": envs, "grids": [str(g) for g in grid_dirs], "reps": reps, "pairs": rows}
     (out / "aggregate.json").write_text(json.dumps(result, indent=2))
-    print(f"aggregate: {out / 'aggregate.md'}")
+    plot_tasks(grid_dirs, sorted({label for pair in pairs for label in pair}), out / "learning_curves.png")
+    print(f"aggregate: {out / 'aggregate.md'}, {out / 'learning_curves.png'}")
     return result
+
+
+def plot_tasks(grids: list[Path], labels: list[str], path: Path) -> None:
+    """One panel a task: the evaluation curves of ``labels`` (mean, min–max over seeds), and below them the held-out
+    max Q (mean over seeds, symlog), so that each task's learning and values sit side by side."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(grids), figsize=(3.6 * len(grids), 6.5), squeeze=False, layout="constrained")
+    for column, grid_dir in enumerate(grids):
+        grid, runs = collect(grid_dir)
+        shown = {label: runs[label] for label in labels if label in runs}
+        top, bottom = axes[0][column], axes[1][column]
+        draw_curves(top, shown)
+        top.set(title=grid["env"], xlabel="environment steps", ylabel="evaluation return" if column == 0 else None)
+        for label, seeds in shown.items():
+            with_q = [r["q"] for r in seeds if "q" in r and len(r["q"]["timesteps"])]
+            if with_q:
+                n = min(len(q["timesteps"]) for q in with_q)
+                bottom.plot(with_q[0]["timesteps"][:n], np.mean([q["heldout_q"][:n] for q in with_q], axis=0), label=label)
+        bottom.set(xlabel="environment steps", ylabel="held-out max Q (mean)" if column == 0 else None)
+        bottom.set_yscale("symlog", linthresh=10.0)
+    handles, names = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, [name.rsplit(" (", 1)[0] for name in names], loc="outside lower center", ncol=len(labels),
+               fontsize=8)  # fmt: skip
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
