@@ -41,7 +41,7 @@ from sb3_tedqn.zoo import ZOO_ALGOS, hyperparams_file, validate_hyperparams
 from sb3_tedqn.zoo.hyperparams import check_env, load_entry, parse_zoo_params, resolve_entry
 
 
-def _split_top_level(text: str) -> list[str]:
+def split_top_level(text: str) -> list[str]:
     """Split on the commas that are not inside braces or brackets."""
     parts, depth, current = [], 0, ""
     for char in text:
@@ -62,7 +62,7 @@ def parse_label(label: str) -> tuple[str, dict[str, Any]]:
     """
     algo, _, spec = label.partition("@")
     overrides: dict[str, Any] = {}
-    for item in _split_top_level(spec):
+    for item in split_top_level(spec):
         key, sep, value = item.partition("=")
         if not sep:
             raise ValueError(f"Algorithm variant {label!r}: expected key=value after '@', got {item!r}")

@@ -18,7 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from sb3_tedqn.compare.grid import _split_top_level
+from sb3_tedqn.compare.grid import split_top_level
 
 BASELINES = ("dqn", "ddqn", "dsn", "adqn")
 #: the label whose P(it > baseline) every report.json holds (the report's central algorithm)
@@ -32,7 +32,7 @@ def shared_overrides(labels: list[str]) -> tuple[dict[str, str], str]:
     compares the same arms as one without it (``dqn``, ``tedqn@layer_norm=true``).
     """
     parts = {label: label.partition("@") for label in labels}
-    items = {label: _split_top_level(spec) for label, (_, _, spec) in parts.items()}
+    items = {label: split_top_level(spec) for label, (_, _, spec) in parts.items()}
     common = [item for item in items[labels[0]] if all(item in rest for rest in items.values())] if labels else []
     reduced = {}
     for label, (algo, _, _) in parts.items():
