@@ -3,6 +3,7 @@
 import fcntl
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -677,3 +678,28 @@ def test_pairs_of_a_minatar_grid_in_a_process_that_never_registered_minatar(tmp_
     assert env_threshold("MinAtar/Breakout-v1") is None  # registered now; MinAtar's games have no threshold
     assert env_threshold("CartPole-v1") == 475.0
     assert env_threshold("NoSuchNamespace/NoSuchEnv-v0") is None
+
+
+def test_the_report_commands_new_options_reach_their_functions(tmp_path):
+    """`report --summary ... --candidate --baselines --name` and `report GRID --value-bound` through the command line:
+    the summary names the candidate and reads its pairs; the report counts the seeds past the bound (a bound under
+    every value: all of them; control, one above every value: none)."""
+    import shutil
+
+    from sb3_tedqn.compare.cli import main as compare_main
+
+    rec = "tedqn@layer_norm=true,target_decay=0.2"
+    grid = ROOT / "docs" / "results" / "CartPole-v1-adopt-confirm"
+    compare_main(["report", str(tmp_path / "summary"), "--summary", str(grid), "--candidate", rec,
+                  "--baselines", "dqn", "--name", rec, "recommended"])  # fmt: skip
+    summary = json.loads((tmp_path / "summary" / "summary.json").read_text())
+    assert summary["candidate"] == rec and summary["names"][rec] == "recommended"
+    row = next(r for r in json.loads((grid / "pairs.json").read_text())["pairs"] if r["a"] == rec and r["b"] == "dqn")
+    assert summary["tasks"][0]["poi"]["dqn"] == {"point": row["point"], "ci95": row["ci95"]}
+    copy = shutil.copytree(ROOT / "docs" / "results" / "MinAtar-Breakout-v1", tmp_path / "grid")
+    seeds = len(list((copy / "runs" / "dqn").glob("seed*/result.json")))
+    for bound, over in ((-1.0, seeds), (1e6, 0)):
+        compare_main(["report", str(copy), "--threshold", "9", "--value-bound", str(bound), "--bootstrap-reps", "50"])
+        assert json.loads((copy / "report.json").read_text())["value_bound"] == bound
+        text = (copy / "report.md").read_text()
+        assert re.search(rf"^\| dqn \| [^|]+ \| {over}/{seeds} \|$", text, re.M), text
