@@ -341,13 +341,13 @@ def _speed_lines(table: dict[str, Any], intervals: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
-def draw_curves(ax: Any, runs: dict[str, list[dict[str, Any]]], labels: dict[str, str] | None = None) -> None:
-    """Each label's evaluation curve on ``ax``: the mean over seeds, and the min–max band (``labels``: shown names)."""
+def draw_curves(ax: Any, runs: dict[str, list[dict[str, Any]]]) -> None:
+    """Each label's evaluation curve on ``ax``: the mean over seeds, and the min–max band."""
     for algo, seeds in runs.items():
         steps = seeds[0]["timesteps"]
         n = min(len(r["scores"]) for r in seeds)
         scores = np.stack([r["scores"][:n] for r in seeds])
-        ax.plot(steps[:n], scores.mean(axis=0), label=f"{(labels or {}).get(algo, algo)} ({len(seeds)} seeds)")
+        ax.plot(steps[:n], scores.mean(axis=0), label=f"{algo} ({len(seeds)} seeds)")
         ax.fill_between(steps[:n], scores.min(axis=0), scores.max(axis=0), alpha=0.2)
 
 

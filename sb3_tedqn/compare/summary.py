@@ -113,9 +113,8 @@ def speed_verdict(ci: list[float], name: str = "TEDQN") -> str:
 
 
 def _names(summary: dict[str, Any]) -> tuple[str, dict[str, str]]:
-    """The candidate's label and the names shown for labels (a summary.json written before names: TEDQN's)."""
-    candidate = summary.get("candidate", CENTRAL)
-    return candidate, {CENTRAL: "TEDQN", **summary.get("names", {})}
+    """The candidate's label and the names shown for labels."""
+    return summary["candidate"], summary["names"]
 
 
 def _ci(estimate: dict[str, Any] | None, digits: int) -> str:
