@@ -47,6 +47,7 @@ def test_batched_forward_matches_members(policy, env, kwargs, use_vmap):
     ensemble._use_vmap = use_vmap
     pushed = perturbed_members(model, 6)  # more pushes than slots: the ring wraps
     space = model.observation_space
+    space.seed(0)
     samples = [space.sample() for _ in range(5)]
     if isinstance(samples[0], dict):
         batch = {key: th.as_tensor(np.array([s[key] for s in samples])) for key in samples[0]}
@@ -55,10 +56,24 @@ def test_batched_forward_matches_members(policy, env, kwargs, use_vmap):
     batched = ensemble(batch)
     assert batched.shape[0] == 4
     # slots newest first hold the four most recent pushes
-    for age, slot in enumerate(ensemble.ages()):
+    ages = ensemble.ages()
+    for age, slot in enumerate(ages):
         with th.no_grad():
             expected = pushed[-1 - age](batch)
-        th.testing.assert_close(batched[slot], expected, rtol=1e-4, atol=1e-4)  # conv kernels differ in rounding
+            neighbour = pushed[-1 - (age + 1) % len(ages)](batch)
+        assert_close_normwise(batched[slot], expected)
+        # control: the next member's values fail the same check, so the check tells members apart
+        with pytest.raises(AssertionError):
+            assert_close_normwise(batched[slot], neighbour)
+
+
+def assert_close_normwise(actual, expected, rel=1e-3):
+    """Equal up to rounding, measured against the largest value: batched conv kernels round differently
+    from one processor kind to another, and an element near a cancellation can differ by more than an
+    elementwise tolerance allows while the whole output agrees to about 1e-6 of its scale."""
+    scale = expected.abs().max().item()
+    error = (actual - expected).abs().max().item()
+    assert error <= rel * scale, f"max |difference| {error:.3g} > {rel} x max |expected| {scale:.3g}"
 
 
 def test_ring_growth_and_weights():
