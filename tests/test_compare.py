@@ -633,6 +633,39 @@ def test_the_aggregate_over_tasks_is_the_mean_of_each_tasks_probability(tmp_path
         make_aggregate([grids[1], short], [(a, b)], tmp_path / "refused", reps=50)
 
 
+def test_value_axes_are_linear_unless_a_run_diverges():
+    """A value axis stays linear while every drawn value is within 100 (MinAtar's values, a few units), and turns
+    symlog once one line passes it (a diverging run); the control is the same axis with the large line added."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sb3_tedqn.compare.report import value_scale
+
+    fig, (small, large) = plt.subplots(1, 2)
+    for axis in (small, large):
+        axis.plot([0, 1, 2], [0.05, 1.2, 2.4])
+        axis.plot([0, 1, 2], [-3.0, 9.0, 13.0])
+    large.plot([0, 1, 2], [5.0, 400.0, 2.0e4])
+    value_scale(small)
+    value_scale(large)
+    assert (small.get_yscale(), large.get_yscale()) == ("linear", "symlog")
+    plt.close(fig)
+
+
+def test_the_aggregate_figure_names_labels_as_asked(tmp_path):
+    """`--name LABEL NAME` with `--aggregate`: the figure's legend shows the names given and, for a label without
+    one, the label itself, in the order the panels draw them (sorted labels)."""
+    from sb3_tedqn.compare.aggregate import plot_tasks
+
+    a, b = "tedqn@layer_norm=true,target_decay=0.2", "dqn"
+    grid = ROOT / "docs" / "results" / "MinAtar-Breakout-v1"
+    legend = plot_tasks([grid], sorted([a, b]), tmp_path / "curves.png", {a: "recommended"})
+    assert legend == ["dqn", "recommended"]
+    assert (tmp_path / "curves.png").stat().st_size > 10_000
+
+
 def test_a_report_with_a_threshold_of_its_own(tmp_path):
     """`report --threshold X`: the first step at X, for an env with no reward_threshold of its own (MinAtar) or to
     read another score; checked by hand against each run's evaluations (control: the env's own 475 reads another)."""

@@ -15,7 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from sb3_tedqn.compare.report import collect, draw_curves, probabilities_of_improvement, reading, summarise
+from sb3_tedqn.compare.report import (
+    collect,
+    draw_curves,
+    probabilities_of_improvement,
+    reading,
+    summarise,
+    value_scale,
+)
 
 #: the measures and the key of their per-seed values in a report's table
 MEASURES = {"final": "finals", "area": "areas"}
@@ -46,9 +53,15 @@ def task_scores(grids: list[Path], labels: set[str]) -> tuple[list[str], dict[st
 
 
 def make_aggregate(
-    grids: list[str | Path], pairs: list[tuple[str, str]], out: str | Path, reps: int = 2000, seed: int = 0
+    grids: list[str | Path],
+    pairs: list[tuple[str, str]],
+    out: str | Path,
+    reps: int = 2000,
+    seed: int = 0,
+    names: dict[str, str] | None = None,
 ) -> dict[str, Any]:
-    """P(A > B) over the grids' tasks for each pair, into ``out/aggregate.md`` and ``out/aggregate.json``."""
+    """P(A > B) over the grids' tasks for each pair, into ``out/aggregate.md`` and ``out/aggregate.json``, and every
+    task's curves into ``out/learning_curves.png`` (its legend shows a label by its entry in ``names``, if any)."""
     if not pairs:
         raise ValueError("--aggregate needs at least one --pair A B")
     grid_dirs = [Path(g) for g in grids]
@@ -80,14 +93,15 @@ def make_aggregate(
     (out / "aggregate.md").write_text("\n".join(lines) + "\n")
     result = {"tasks": envs, "grids": [str(g) for g in grid_dirs], "reps": reps, "pairs": rows}
     (out / "aggregate.json").write_text(json.dumps(result, indent=2))
-    plot_tasks(grid_dirs, sorted({label for pair in pairs for label in pair}), out / "learning_curves.png")
+    plot_tasks(grid_dirs, sorted({label for pair in pairs for label in pair}), out / "learning_curves.png", names)
     print(f"aggregate: {out / 'aggregate.md'}, {out / 'learning_curves.png'}")
     return result
 
 
-def plot_tasks(grids: list[Path], labels: list[str], path: Path) -> None:
+def plot_tasks(grids: list[Path], labels: list[str], path: Path, names: dict[str, str] | None = None) -> list[str]:
     """One panel a task: the evaluation curves of ``labels`` (mean, min–max over seeds), and below them the held-out
-    max Q (mean over seeds, symlog), so that each task's learning and values sit side by side."""
+    max Q (mean over seeds; symlog where a run diverges), so that each task's learning and values sit side by side.
+    Returns the legend's entries."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -106,9 +120,10 @@ def plot_tasks(grids: list[Path], labels: list[str], path: Path) -> None:
                 n = min(len(q["timesteps"]) for q in with_q)
                 bottom.plot(with_q[0]["timesteps"][:n], np.mean([q["heldout_q"][:n] for q in with_q], axis=0), label=label)
         bottom.set(xlabel="environment steps", ylabel="held-out max Q (mean)" if column == 0 else None)
-        bottom.set_yscale("symlog", linthresh=10.0)
-    handles, names = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, [name.rsplit(" (", 1)[0] for name in names], loc="outside lower center", ncol=len(labels),
-               fontsize=8)  # fmt: skip
+        value_scale(bottom)
+    handles, shown_labels = axes[0][0].get_legend_handles_labels()
+    legend = [(names or {}).get(label, label) for label in (text.rsplit(" (", 1)[0] for text in shown_labels)]
+    fig.legend(handles, legend, loc="outside lower center", ncol=len(labels), fontsize=8)
     fig.savefig(path, dpi=100)
     plt.close(fig)
+    return legend

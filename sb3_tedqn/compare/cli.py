@@ -79,7 +79,8 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     report.add_argument(
         "--name", nargs=2, action="append", default=None, metavar=("LABEL", "NAME"),
-        help="with --summary: the name a label is shown by (e.g. tedqn@layer_norm=true,target_decay=0.2 recommended)",
+        help="with --summary or --aggregate: the name a label is shown by (e.g. tedqn@layer_norm=true,target_decay=0.2 "
+        "recommended)",
     )  # fmt: skip
     report.add_argument(
         "--threshold",
@@ -146,7 +147,8 @@ def _report(args: argparse.Namespace) -> None:
         from sb3_tedqn.compare.aggregate import make_aggregate
 
         try:
-            make_aggregate(args.aggregate, [(a, b) for a, b in args.pair or []], args.out, reps=args.bootstrap_reps)
+            make_aggregate(args.aggregate, [(a, b) for a, b in args.pair or []], args.out, reps=args.bootstrap_reps,
+                           names=dict(args.name or []))  # fmt: skip
         except (ValueError, OSError) as error:
             _fail(str(error))
         return

@@ -351,6 +351,20 @@ def draw_curves(ax: Any, runs: dict[str, list[dict[str, Any]]]) -> None:
         ax.fill_between(steps[:n], scores.min(axis=0), scores.max(axis=0), alpha=0.2)
 
 
+#: the largest |value| a value axis shows on a linear scale; past it (a diverging run), symlog
+LINEAR_VALUES_UP_TO = 100.0
+
+
+def value_scale(axis: Any) -> None:
+    """A linear value axis while every value drawn on ``axis`` is within ``LINEAR_VALUES_UP_TO``, otherwise symlog
+    (linear within ±10): a diverging run's values lie orders of magnitude above the others', and a linear axis
+    would flatten them, while symlog on small values (MinAtar's, within a few units) reads poorly."""
+    values = [np.abs(np.asarray(line.get_ydata(), dtype=float)) for line in axis.get_lines()]
+    largest = max((float(np.nanmax(v)) for v in values if v.size), default=0.0)
+    if largest > LINEAR_VALUES_UP_TO:
+        axis.set_yscale("symlog", linthresh=10.0)
+
+
 def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str]:
     import matplotlib
 
@@ -381,12 +395,10 @@ def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str
             right.plot(
                 steps, mean("discounted_return"), color=color, linestyle="--", label=f"{algo}: actual discounted return"
             )
-        left.set(xlabel="environment steps", ylabel="mean max Q (symlog)", title="held-out states (the paper's Fig. 2b)")
-        right.set(
-            xlabel="environment steps", ylabel="value (symlog)", title="greedy episodes: predicted vs actual, same states"
-        )
-        for axis in (left, right):  # diverging runs reach values orders of magnitude above the others
-            axis.set_yscale("symlog", linthresh=10.0)
+        left.set(xlabel="environment steps", ylabel="mean max Q", title="held-out states (the paper's Fig. 2b)")
+        right.set(xlabel="environment steps", ylabel="value", title="greedy episodes: predicted vs actual, same states")
+        for axis in (left, right):
+            value_scale(axis)
         left.legend(fontsize=8)
         right.legend(fontsize=8)
         fig.suptitle(f"{env}: value estimates (mean over seeds)")
