@@ -370,6 +370,7 @@ def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     files = []
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -391,16 +392,15 @@ def plot(env: str, runs: dict[str, list[dict[str, Any]]], out: Path) -> list[str
             mean = lambda key, seeds=seeds, n=n: np.mean([r["q"][key][:n] for r in seeds], axis=0)  # noqa: E731
             color = f"C{index}"
             left.plot(steps, mean("heldout_q"), color=color, label=algo)
-            right.plot(steps, mean("predicted_q"), color=color, label=f"{algo}: predicted max Q")
-            right.plot(
-                steps, mean("discounted_return"), color=color, linestyle="--", label=f"{algo}: actual discounted return"
-            )
+            right.plot(steps, mean("predicted_q"), color=color)
+            right.plot(steps, mean("discounted_return"), color=color, linestyle="--")
         left.set(xlabel="environment steps", ylabel="mean max Q", title="held-out states (the paper's Fig. 2b)")
         right.set(xlabel="environment steps", ylabel="value", title="greedy episodes: predicted vs actual, same states")
         for axis in (left, right):
             value_scale(axis)
-        left.legend(fontsize=8)
-        right.legend(fontsize=8)
+        left.legend(fontsize=8)  # the arms' colours, the same on the right, whose legend gives the line styles
+        styles = [Line2D([], [], color="black"), Line2D([], [], color="black", linestyle="--")]
+        right.legend(styles, ["predicted max Q", "actual discounted return"], fontsize=8)
         fig.suptitle(f"{env}: value estimates (mean over seeds)")
         fig.tight_layout()
         files.append(str(out / f"q_values_{env.replace('/', '-')}.png"))
