@@ -655,15 +655,22 @@ def test_value_axes_are_linear_unless_a_run_diverges():
 
 
 def test_the_aggregate_figure_names_labels_as_asked(tmp_path):
-    """`--name LABEL NAME` with `--aggregate`: the figure's legend shows the names given and, for a label without
-    one, the label itself, in the order the panels draw them (sorted labels)."""
-    from sb3_tedqn.compare.aggregate import plot_tasks
-
+    """`report --aggregate ... --name LABEL NAME`: the figure's legend shows the name given and, for a label without
+    one, the label itself (read back from aggregate.json's record of the legend). Control: the same command without
+    `--name` shows every label as it is."""
     a, b = "tedqn@layer_norm=true,target_decay=0.2", "dqn"
     grid = ROOT / "docs" / "results" / "MinAtar-Breakout-v1"
-    legend = plot_tasks([grid], sorted([a, b]), tmp_path / "curves.png", {a: "recommended"})
-    assert legend == ["dqn", "recommended"]
-    assert (tmp_path / "curves.png").stat().st_size > 10_000
+    shown = {}
+    for case, extra in [("named", ["--name", a, "recommended"]), ("plain", [])]:
+        out = tmp_path / case
+        command = [sys.executable, "-m", "sb3_tedqn", "report", str(out), "--aggregate", str(grid), "--pair", a, b,
+                   "--bootstrap-reps", "20", *extra]  # fmt: skip
+        done = subprocess.run(command, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        assert done.returncode == 0, done.stderr[-2000:]
+        shown[case] = json.loads((out / "aggregate.json").read_text())["names"]
+        assert (out / "learning_curves.png").stat().st_size > 10_000
+    assert shown["named"] == {a: "recommended", b: "dqn"}
+    assert shown["plain"] == {a: a, b: b}
 
 
 def test_a_report_with_a_threshold_of_its_own(tmp_path):

@@ -61,7 +61,8 @@ def make_aggregate(
     names: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """P(A > B) over the grids' tasks for each pair, into ``out/aggregate.md`` and ``out/aggregate.json``, and every
-    task's curves into ``out/learning_curves.png`` (its legend shows a label by its entry in ``names``, if any)."""
+    task's curves into ``out/learning_curves.png`` (its legend shows a label by its entry in ``names``, if any;
+    ``aggregate.json``'s ``names`` records the name each label was shown by)."""
     if not pairs:
         raise ValueError("--aggregate needs at least one --pair A B")
     grid_dirs = [Path(g) for g in grids]
@@ -91,9 +92,11 @@ def make_aggregate(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "aggregate.md").write_text("\n".join(lines) + "\n")
-    result = {"tasks": envs, "grids": [str(g) for g in grid_dirs], "reps": reps, "pairs": rows}
+    labels = sorted({label for pair in pairs for label in pair})
+    legend = plot_tasks(grid_dirs, labels, out / "learning_curves.png", names)
+    result = {"tasks": envs, "grids": [str(g) for g in grid_dirs], "reps": reps, "pairs": rows,
+              "names": dict(zip(labels, legend, strict=True))}  # fmt: skip
     (out / "aggregate.json").write_text(json.dumps(result, indent=2))
-    plot_tasks(grid_dirs, sorted({label for pair in pairs for label in pair}), out / "learning_curves.png", names)
     print(f"aggregate: {out / 'aggregate.md'}, {out / 'learning_curves.png'}")
     return result
 
