@@ -174,13 +174,16 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
                 low, high = estimate["ci95"]
                 axes[0].plot([low, high], [y + offset, y + offset], color=colors[baseline], linewidth=5,
                              alpha=0.6 if style == "-" else 0.35, linestyle=style, solid_capstyle="butt")  # fmt: skip
+                if high == low:  # an interval of one point (every pair of seeds one way) would draw nothing: a dot
+                    axes[0].plot([low], [y + offset], "o", color=colors[baseline], markersize=7,
+                                 alpha=0.6 if style == "-" else 0.35)  # fmt: skip
                 axes[0].plot([estimate["point"]], [y + offset], "k|", markersize=10)
             seeds = f"{task['seeds'][c]}/{task['seeds'][baseline]} seeds"
             labels.append(f"{task['label']} vs {shown_as.get(baseline, baseline)} ({seeds})")
             y += 1
     axes[0].axvline(0.5, color="grey", linestyle="--")
     axes[0].set(
-        xlim=(0, 1),
+        xlim=(-0.02, 1.02),  # room for the dot or tick of an interval at 0 or 1
         yticks=range(len(labels)),
         yticklabels=labels,
         xlabel=f"P({shown_as.get(c, c)} > baseline), 95% CI\n(upper bar: final score; lower, dotted: area)",
