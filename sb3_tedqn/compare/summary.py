@@ -172,11 +172,11 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
                 if estimate is None:
                     continue
                 low, high = estimate["ci95"]
+                alpha = 0.6 if style == "-" else 0.35
                 axes[0].plot([low, high], [y + offset, y + offset], color=colors[baseline], linewidth=5,
-                             alpha=0.6 if style == "-" else 0.35, linestyle=style, solid_capstyle="butt")  # fmt: skip
+                             alpha=alpha, linestyle=style, solid_capstyle="butt")  # fmt: skip
                 if high == low:  # an interval of one point (every pair of seeds one way) would draw nothing: a dot
-                    axes[0].plot([low], [y + offset], "o", color=colors[baseline], markersize=7,
-                                 alpha=0.6 if style == "-" else 0.35)  # fmt: skip
+                    axes[0].plot([low], [y + offset], "o", color=colors[baseline], markersize=7, alpha=alpha)
                 axes[0].plot([estimate["point"]], [y + offset], "k|", markersize=10)
             seeds = f"{task['seeds'][c]}/{task['seeds'][baseline]} seeds"
             labels.append(f"{task['label']} vs {shown_as.get(baseline, baseline)} ({seeds})")
