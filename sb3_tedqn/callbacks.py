@@ -46,6 +46,9 @@ class QDiagnosticCallback(BaseCallback):
     :param n_eval_episodes: greedy episodes for the predicted-vs-actual comparison
     :param heldout_seed: seed of the env copy and of the random policy that collect the held-out set
     :param env_id: the env to copy (default: the training env's id)
+    :param max_episode_steps: end each greedy episode after this many steps (a truncation, as a ``TimeLimit``
+        gives; none: the env's own limit, if any). Set it where a greedy policy can stall in an episode that does
+        not end: MinAtar's Seaquest, for example, where a sub held at the surface uses no oxygen
     :param log_path: folder for ``q_diagnostic.npz`` (none: not saved)
     :param value_bound: the bound on true values, r_max / (1 - gamma) (none: from the largest reward in the replay
         buffer, where the rewards take a few distinct values; a shaped reward then gives no bound)
@@ -59,6 +62,7 @@ class QDiagnosticCallback(BaseCallback):
         n_eval_episodes: int = 3,
         heldout_seed: int = 12_345,
         env_id: str | None = None,
+        max_episode_steps: int | None = None,
         log_path: str | None = None,
         value_bound: float | None = None,
         warn: bool = True,
@@ -70,6 +74,7 @@ class QDiagnosticCallback(BaseCallback):
         self.n_eval_episodes = n_eval_episodes
         self.heldout_seed = heldout_seed
         self.env_id = env_id
+        self.max_episode_steps = max_episode_steps
         self.log_path = log_path
         self.value_bound = value_bound
         self.warn = warn
@@ -80,7 +85,7 @@ class QDiagnosticCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         env_id = self.env_id or self.training_env.get_attr("spec", indices=[0])[0].id
-        self._eval_env = gym.make(env_id)
+        self._eval_env = gym.make(env_id, max_episode_steps=self.max_episode_steps)
         self.heldout_states, _ = heldout_states(self._eval_env, self.n_heldout_states, self.heldout_seed)
         self._episode_seed = self.heldout_seed + 1
 
@@ -184,10 +189,11 @@ def max_q(policy: Any, observations: np.ndarray) -> np.ndarray:
 
 
 def greedy_episodes(
-    model: Any, env: gym.Env, episodes: int, first_seed: int, gamma: float
+    model: Any, env: gym.Env, episodes: int, first_seed: int, gamma: float, chunk: int = 10_000
 ) -> tuple[list[float], list[float], list[float]]:
     """Over ``episodes`` greedy episodes (seeded ``first_seed``, ``first_seed + 1``, ...): max_a Q(s_t, a) at every
-    visited state, the discounted return G_t obtained from it, and every reward received."""
+    visited state, the discounted return G_t obtained from it, and every reward received. The values are computed
+    ``chunk`` states at a time as the episode goes, so a long episode holds at most ``chunk`` observations."""
     predicted: list[float] = []
     actual: list[float] = []
     received: list[float] = []
@@ -200,12 +206,14 @@ def greedy_episodes(
             obs, reward, terminated, truncated, _ = env.step(action)
             rewards.append(float(reward))
             done = terminated or truncated
+            if done or len(observations) == chunk:
+                predicted.extend(max_q(model.policy, np.array(observations)).tolist())
+                observations = []
         returns = np.zeros(len(rewards))
         running = 0.0
         for t in reversed(range(len(rewards))):
             running = rewards[t] + gamma * running
             returns[t] = running
-        predicted.extend(max_q(model.policy, np.array(observations)).tolist())
         actual.extend(returns.tolist())
         received.extend(rewards)
     return predicted, actual, received

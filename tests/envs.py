@@ -55,3 +55,29 @@ class ImageEnv(gym.Env):
             self.t >= self.max_steps,
             {},
         )
+
+
+class EndlessEnv(gym.Env):
+    """An episode that never ends (no termination, no time limit): a reward of 1 every step, whatever the action.
+    Past ``fail_after`` steps in one episode it raises, so that a test of a limit fails instead of hanging."""
+
+    metadata = {"render_modes": ["rgb_array"]}
+    observation_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    action_space = spaces.Discrete(2)
+
+    def __init__(self, render_mode=None, fail_after: int = 100_000):
+        self.render_mode, self.fail_after = render_mode, fail_after
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.np_random.uniform(-1, 1, 3).astype(np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        if self.t > self.fail_after:
+            raise RuntimeError(f"the episode ran past {self.fail_after} steps: nothing ended it")
+        return self.np_random.uniform(-1, 1, 3).astype(np.float32), 1.0, False, False, {}
+
+    def render(self):
+        return np.zeros((4, 4, 3), np.uint8)

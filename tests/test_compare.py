@@ -233,6 +233,24 @@ def test_variants_and_their_validation(tmp_path):
         run_grid(GridSpec(algos=("dqn@n_targets=3",), seeds=(0,), **TINY), tmp_path / "bad2")
 
 
+def test_an_entrys_own_q_diagnostic_is_kept_with_its_arguments(tmp_path):
+    """The grid's diagnostic takes the place of one the entry names (its ``max_episode_steps`` kept), not a second."""
+    from sb3_tedqn.compare.grid import run_entry
+
+    diagnostic = "sb3_tedqn.callbacks.QDiagnosticCallback"
+    conf = tmp_path / "conf"
+    conf.mkdir()
+    entry = yaml.safe_load(hyperparams_file("dqn").read_text())["CartPole-v1"]
+    entry["callback"] = [{diagnostic: {"max_episode_steps": 300, "eval_freq": 7}}]
+    (conf / "dqn.yml").write_text(yaml.safe_dump({"CartPole-v1": entry}))
+    grid = GridSpec(algos=("dqn",), seeds=(0,), conf_dir=str(conf), **TINY)
+    got = run_entry(grid, "dqn", str(tmp_path))["callback"]
+    assert got == [{diagnostic: {"max_episode_steps": 300, "eval_freq": TINY["q_eval_freq"], "log_path": str(tmp_path)}}]
+    # the control: without one of its own, the entry gets the grid's diagnostic alone, appended
+    plain = run_entry(GridSpec(algos=("dqn",), seeds=(0,), **TINY), "dqn", str(tmp_path))["callback"]
+    assert plain[-1] == {diagnostic: {"eval_freq": TINY["q_eval_freq"], "log_path": str(tmp_path)}}
+
+
 def test_second_grid_on_the_same_out_is_refused(tmp_path):
     with open(tmp_path / ".lock", "w") as handle:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -279,6 +297,50 @@ def test_q_diagnostic_in_plain_learn(tmp_path):
     with th.no_grad():
         expected = model.q_net(th.as_tensor(callback.heldout_states)).max(dim=1)[0].mean().item()
     assert abs(callback.evaluate()["heldout_q"] - expected) < 1e-5
+
+
+def test_greedy_episodes_compute_the_values_a_chunk_at_a_time(monkeypatch):
+    """A long greedy episode holds at most ``chunk`` observations; the values are those of one batch."""
+    import sb3_tedqn.callbacks as callbacks
+    from sb3_tedqn import DQN
+
+    model = DQN("MlpPolicy", "CartPole-v1", seed=0)  # untrained: its greedy episodes last a few dozen steps
+    env = model.get_env().envs[0].unwrapped.__class__()
+    whole = callbacks.greedy_episodes(model, env, 3, 7, 0.99)
+    batches: list[int] = []
+    plain_max_q = callbacks.max_q
+    monkeypatch.setattr(callbacks, "max_q", lambda policy, obs: batches.append(len(obs)) or plain_max_q(policy, obs))
+    chunked = callbacks.greedy_episodes(model, env, 3, 7, 0.99, chunk=4)
+    assert max(batches) == 4 and sum(batches) == len(whole[0]) > 3 * 4  # chunked, and every state once
+    np.testing.assert_allclose(chunked[0], whole[0], rtol=1e-6)
+    assert chunked[1:] == whole[1:]
+
+
+def test_q_diagnostic_ends_greedy_episodes_at_max_episode_steps(tmp_path):
+    """On an env whose episodes never end, ``max_episode_steps`` truncates each greedy episode there."""
+    import gymnasium as gym
+
+    from sb3_tedqn import DQN
+    from sb3_tedqn.callbacks import greedy_episodes
+
+    from .envs import EndlessEnv
+
+    env_id = "sb3_tedqn_tests/Endless-v0"
+    if env_id not in gym.envs.registry:
+        gym.register(env_id, entry_point=EndlessEnv)
+    plain = gym.make(env_id)  # the control: no limit of its own, and 5,000 steps end nothing
+    plain.reset(seed=0)
+    assert plain.spec.max_episode_steps is None
+    assert not any(any(plain.step(0)[2:4]) for _ in range(5_000))
+    callback = QDiagnosticCallback(eval_freq=10**9, n_heldout_states=8, n_eval_episodes=2, max_episode_steps=50)
+    model = DQN("MlpPolicy", env_id, seed=0)
+    model.learn(1, callback=callback)  # initialises the callback
+    predicted, actual, received = greedy_episodes(model, callback._eval_env, 2, 0, 0.9)
+    assert len(predicted) == len(actual) == len(received) == 2 * 50
+    # each episode's first discounted return, the 50 rewards of 1 summed plainly
+    assert actual[0] == pytest.approx(sum(0.9**k for k in range(50)))
+    assert actual[50] == pytest.approx(actual[0])
+    assert np.isfinite(list(callback.evaluate().values())).all()
 
 
 def test_interval_estimates_with_variant_labels():

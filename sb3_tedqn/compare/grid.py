@@ -117,7 +117,14 @@ def run_entry(grid: GridSpec, label: str, folder: str) -> dict[str, Any]:
     entry = resolve_entry(entry)  # e.g. exploration_steps -> exploration_fraction of this budget
     callbacks = entry.get("callback", [])
     callbacks = [callbacks] if isinstance(callbacks, (str, dict)) else list(callbacks)
-    callbacks.append({"sb3_tedqn.callbacks.QDiagnosticCallback": {"eval_freq": grid.q_eval_freq, "log_path": folder}})
+    diagnostic, mine = "sb3_tedqn.callbacks.QDiagnosticCallback", {"eval_freq": grid.q_eval_freq, "log_path": folder}
+    for index, callback in enumerate(callbacks):  # the entry's own diagnostic keeps its other arguments
+        if callback == diagnostic or (isinstance(callback, dict) and diagnostic in callback):
+            given = callback[diagnostic] if isinstance(callback, dict) else None
+            callbacks[index] = {diagnostic: {**(given or {}), **mine}}
+            break
+    else:
+        callbacks.append({diagnostic: mine})
     entry["callback"] = callbacks
     return entry
 
