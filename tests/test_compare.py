@@ -301,11 +301,13 @@ def test_q_diagnostic_in_plain_learn(tmp_path):
 
 def test_greedy_episodes_compute_the_values_a_chunk_at_a_time(monkeypatch):
     """A long greedy episode holds at most ``chunk`` observations; the values are those of one batch."""
+    import gymnasium as gym
+
     import sb3_tedqn.callbacks as callbacks
     from sb3_tedqn import DQN
 
     model = DQN("MlpPolicy", "CartPole-v1", seed=0)  # untrained: its greedy episodes last a few dozen steps
-    env = model.get_env().envs[0].unwrapped.__class__()
+    env = gym.make("CartPole-v1")
     whole = callbacks.greedy_episodes(model, env, 3, 7, 0.99)
     batches: list[int] = []
     plain_max_q = callbacks.max_q
