@@ -690,6 +690,12 @@ def test_the_aggregate_over_tasks_is_the_mean_of_each_tasks_probability(tmp_path
     assert row["ci95"][0] <= row["point"] <= row["ci95"][1] and row["seeds"] == 10
     assert (tmp_path / "aggregate.md").read_text().count(f"| {a} | {b} |") == 1
     assert (tmp_path / "learning_curves.png").stat().st_size > 20_000  # a panel a task: curves, held-out max Q
+    # with names, the table and its reading show them; the json keeps the labels (control: the run above, unnamed)
+    named = make_aggregate(grids, [(a, b)], tmp_path / "named", reps=200, names={a: "recommended", b: "DQN"})
+    table = (tmp_path / "named" / "aggregate.md").read_text()
+    assert table.count("| recommended | DQN |") == 1 and a not in table.split("| A | B |")[1]
+    assert (named["pairs"][0]["a"], named["pairs"][0]["b"]) == (a, b)
+    assert named["pairs"][0]["reading"].startswith("recommended") and row["reading"].startswith(a)
     # control: one grid with a seed's run missing
     short = shutil.copytree(grids[0], tmp_path / "short")
     (short / "runs" / b / "seed39" / "status.json").unlink()

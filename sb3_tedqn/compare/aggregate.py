@@ -61,8 +61,9 @@ def make_aggregate(
     names: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """P(A > B) over the grids' tasks for each pair, into ``out/aggregate.md`` and ``out/aggregate.json``, and every
-    task's curves into ``out/learning_curves.png`` (its legend shows a label by its entry in ``names``, if any;
-    ``aggregate.json``'s ``names`` records the name each label was shown by)."""
+    task's curves into ``out/learning_curves.png``. The table, its readings and the figure's legend show a label by
+    its entry in ``names``, if any; ``aggregate.json`` keeps the labels (``a``, ``b``) and records in ``names`` the
+    name each label was shown by."""
     if not pairs:
         raise ValueError("--aggregate needs at least one --pair A B")
     grid_dirs = [Path(g) for g in grids]
@@ -70,9 +71,10 @@ def make_aggregate(
     np.random.seed(seed)  # rliable's bootstrap draws from numpy's global stream
     finals = probabilities_of_improvement(matrices["final"], pairs, reps)
     areas = probabilities_of_improvement(matrices["area"], pairs, reps)
+    shown = names or {}
     rows = [
         {"a": a, "b": b, "point": final["point"], "ci95": final["ci95"], "area_point": area["point"],
-         "area_ci95": area["ci95"], "reading": reading(a, b, final["ci95"], area["ci95"]),
+         "area_ci95": area["ci95"], "reading": reading(shown.get(a, a), shown.get(b, b), final["ci95"], area["ci95"]),
          "seeds": int(matrices["final"][a].shape[0])}
         for (a, b), final, area in zip(pairs, finals, areas, strict=True)
     ]  # fmt: skip
@@ -85,7 +87,7 @@ def make_aggregate(
              "|---|---|---|---|---|---|"]  # fmt: skip
     for row in rows:
         lines.append(
-            f"| {row['a']} | {row['b']} | {row['point']:.2f} [{row['ci95'][0]:.2f}, {row['ci95'][1]:.2f}] | "
+            f"| {shown.get(row['a'], row['a'])} | {shown.get(row['b'], row['b'])} | {row['point']:.2f} [{row['ci95'][0]:.2f}, {row['ci95'][1]:.2f}] | "
             f"{row['area_point']:.2f} [{row['area_ci95'][0]:.2f}, {row['area_ci95'][1]:.2f}] | {row['seeds']} | "
             f"{row['reading']} |"
         )
