@@ -87,7 +87,8 @@ def make_aggregate(
              "|---|---|---|---|---|---|"]  # fmt: skip
     for row in rows:
         lines.append(
-            f"| {shown.get(row['a'], row['a'])} | {shown.get(row['b'], row['b'])} | {row['point']:.2f} [{row['ci95'][0]:.2f}, {row['ci95'][1]:.2f}] | "
+            f"| {shown.get(row['a'], row['a'])} | {shown.get(row['b'], row['b'])} | "
+            f"{row['point']:.2f} [{row['ci95'][0]:.2f}, {row['ci95'][1]:.2f}] | "
             f"{row['area_point']:.2f} [{row['area_ci95'][0]:.2f}, {row['area_ci95'][1]:.2f}] | {row['seeds']} | "
             f"{row['reading']} |"
         )
