@@ -71,10 +71,10 @@ def make_aggregate(
     np.random.seed(seed)  # rliable's bootstrap draws from numpy's global stream
     finals = probabilities_of_improvement(matrices["final"], pairs, reps)
     areas = probabilities_of_improvement(matrices["area"], pairs, reps)
-    shown = names or {}
+    name = (names or {}).get
     rows = [
         {"a": a, "b": b, "point": final["point"], "ci95": final["ci95"], "area_point": area["point"],
-         "area_ci95": area["ci95"], "reading": reading(shown.get(a, a), shown.get(b, b), final["ci95"], area["ci95"]),
+         "area_ci95": area["ci95"], "reading": reading(name(a, a), name(b, b), final["ci95"], area["ci95"]),
          "seeds": int(matrices["final"][a].shape[0])}
         for (a, b), final, area in zip(pairs, finals, areas, strict=True)
     ]  # fmt: skip
@@ -87,8 +87,8 @@ def make_aggregate(
              "|---|---|---|---|---|---|"]  # fmt: skip
     for row in rows:
         lines.append(
-            f"| {shown.get(row['a'], row['a'])} | {shown.get(row['b'], row['b'])} | "
-            f"{row['point']:.2f} [{row['ci95'][0]:.2f}, {row['ci95'][1]:.2f}] | "
+            f"| {name(row['a'], row['a'])} | {name(row['b'], row['b'])} | {row['point']:.2f} [{row['ci95'][0]:.2f}, "
+            f"{row['ci95'][1]:.2f}] | "
             f"{row['area_point']:.2f} [{row['area_ci95'][0]:.2f}, {row['area_ci95'][1]:.2f}] | {row['seeds']} | "
             f"{row['reading']} |"
         )
