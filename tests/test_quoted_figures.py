@@ -3,11 +3,12 @@ Every result figure quoted in the README and the docs comes from the committed g
 
 A quoted interval (``0.85 [0.72, 0.96]``: a probability of improvement or an IQM with its 95% interval) or a
 ``mean ± std`` must be found among the figures that the committed reports hold: ``report.md/json`` of each
-grid, its sweep reports, and ``report_first<N>.md/json`` where the pages quote how a grid read on its first
-seeds (``sb3-tedqn report <grid> --first-seeds N``). The paper's own Table 1 figures are the only others
-allowed, and they are listed here from the paper. A figure typed by hand that no committed file gives (a stale
-5-seed figure left after a grid grew, a typo) fails the test. The recommendation page's adopt-blind tables are
-also checked cell by cell against the pairs of the grid they name (a figure in the wrong row fails there).
+grid, its sweep reports, the aggregates over grids (``aggregate.md/json``), and ``report_first<N>.md/json``
+where the pages quote how a grid read on its first seeds (``sb3-tedqn report <grid> --first-seeds N``). The
+paper's own Table 1 figures are the only others allowed, and they are listed here from the paper. A figure
+typed by hand that no committed file gives (a stale 5-seed figure left after a grid grew, a typo) fails the
+test. The recommendation page's adopt-blind tables are also checked cell by cell against the pairs of the grid
+they name (a figure in the wrong row fails there).
 """
 
 import json
@@ -63,7 +64,8 @@ def figures_in(text: str) -> list[str]:
 @pytest.fixture(scope="module")
 def known() -> set[str]:
     figures: set[str] = set()
-    for grid in sorted(p.parent for p in RESULTS.glob("*/grid.json")):
+    reports = {p.parent for name in ("grid.json", "aggregate.json") for p in RESULTS.glob(f"*/{name}")}
+    for grid in sorted(reports):  # each grid's reports, and the aggregates over grids (report --aggregate)
         for path in [*grid.glob("*.md"), *grid.glob("*.json")]:
             text = path.read_text()
             figures.update(figures_in(text))
