@@ -276,7 +276,8 @@ minatar-1m/minatar:
 
 # The recommended setting on MinAtar (--setting recommended, every MinAtar/<Game>-v0|v1): the minatar-1m values
 # with LayerNorm in the Q-network's hidden layer (layer_norm: true); the LayerNorm follows the
-# 128-unit layer (the convolution has none).
+# 128-unit layer (the convolution has none). On MinAtar's five games (seeds 0-6) it tied with the minatar-1m entry on the
+# final score over the five, P(it > DQN) 0.53 [0.40, 0.66], but learned more slowly (area 0.37 [0.29, 0.47]; docs/minatar.md).
 recommended/minatar:
   n_timesteps: !!float 1e6
   policy: 'CnnPolicy'

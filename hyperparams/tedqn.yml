@@ -319,7 +319,8 @@ minatar-1m/minatar:
 
 # The recommended setting on MinAtar (--setting recommended, every MinAtar/<Game>-v0|v1): the minatar-1m values
 # with LayerNorm in the Q-network's hidden layer (layer_norm: true) and recency weights λ = 0.2; the LayerNorm follows the
-# 128-unit layer (the convolution has none).
+# 128-unit layer (the convolution has none). On MinAtar's five games (seeds 0-6) it tied with DQN's minatar-1m entry on
+# the final score on every game and over the five: P(it > DQN) 0.51 [0.36, 0.65] (docs/minatar.md).
 recommended/minatar:
   n_timesteps: !!float 1e6
   policy: 'CnnPolicy'
