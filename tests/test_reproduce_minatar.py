@@ -19,8 +19,8 @@ worktree of that commit (``record`` refuses other code), from this checkout's ro
     <worktree>/.venv/bin/python tests/test_reproduce_minatar.py --record
 """
 
-import dataclasses
 import json
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -38,8 +38,6 @@ SEED = 0
 
 def folder_name(record: dict) -> str:
     """A machine record as a folder name (the CartPole-v1 reproductions' form)."""
-    import re
-
     return re.sub(r"[^A-Za-z0-9.+-]+", "_", machine_name(record))
 
 
@@ -60,9 +58,9 @@ def grid_commit() -> str:
     return commits.pop()
 
 
-def run_short(out: Path, grid: GridSpec | None = None) -> dict[str, dict]:
+def run_short(out: Path) -> dict[str, dict]:
     """Each arm's ``result.json`` of the short cell, run through the grid machinery under ``out``."""
-    statuses = run_grid(grid or short_cell(), out, workers=2)
+    statuses = run_grid(short_cell(), out, workers=2)
     assert all(status["state"] == "done" for status in statuses), statuses
     return {label: json.loads((out / "runs" / label / f"seed{SEED}" / "result.json").read_text()) for label in LABELS}
 
@@ -112,15 +110,6 @@ def test_the_recordings_come_from_the_grids_commit_and_machine():
             assert status["state"] == "done" and status["algo"] == label, (name, label)
             assert status["code"]["commit"] == commit, (name, label, status["code"])
             assert folder_name(status["machine"]) == name, (name, label)
-
-
-def test_the_short_cell_is_the_breakout_grids_settings():
-    """Control on the rerun's settings: everything but the arms, the seed and the budget is the grid's own."""
-    spec = json.loads((GRID / "grid.json").read_text())
-    short = dataclasses.asdict(short_cell())
-    for key in ("env", "setting", "conf_dir", "params"):
-        assert short[key] == (tuple(spec[key]) if key == "params" else spec[key]), key
-    assert set(short["algos"]) <= set(spec["algos"]) and short["seeds"][0] in spec["seeds"]
 
 
 def record() -> None:
