@@ -813,3 +813,22 @@ def test_the_report_commands_new_options_reach_their_functions(tmp_path):
         assert json.loads((copy / "report.json").read_text())["value_bound"] == bound
         text = (copy / "report.md").read_text()
         assert re.search(rf"^\| dqn \| [^|]+ \| {over}/{seeds} \|$", text, re.M), text
+
+
+def test_a_run_stopped_on_a_non_finite_value_keeps_its_evaluations_and_is_not_rerun(tmp_path):
+    # a learning rate of 1e30: the first gradient steps after learning_starts overflow the Q-values
+    spec = dict(TINY, params=("learning_starts:600", "target_update_interval:50", "learning_rate:1e30"))
+    grid = GridSpec(algos=("dqn",), seeds=(0,), **spec)
+    [status] = run_grid(grid, tmp_path, workers=1, interval=1)
+    assert status["state"] == "non-finite"
+    assert "the loss is" in status["reason"] and "gradient step" in status["reason"]
+    result = json.loads((tmp_path / "runs" / "dqn" / "seed0" / "result.json").read_text())
+    assert result["timesteps"] == [500]  # the evaluation before the stop (eval_freq 500), none after
+    assert len(result["episode_returns"][0]) == 2 and result["stopped"] == status["reason"]
+    before = statuses_mtime(tmp_path)
+    [again] = run_grid(grid, tmp_path, workers=1, interval=1)
+    assert again["state"] == "non-finite" and statuses_mtime(tmp_path) == before  # settled: not run again
+    # control: the same grid at a finite learning rate finishes, with evaluations to its end
+    [finite] = run_grid(GridSpec(algos=("dqn",), seeds=(0,), **TINY), tmp_path / "finite", workers=1, interval=1)
+    assert finite["state"] == "done" and "stopped" not in json.loads(
+        (tmp_path / "finite" / "runs" / "dqn" / "seed0" / "result.json").read_text())

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 import yaml
 
-from sb3_tedqn.compare.grid import GridSpec, ray_executor, run_grid
+from sb3_tedqn.compare.grid import NON_FINITE, SETTLED, GridSpec, ray_executor, run_grid
 from sb3_tedqn.compare.report import make_report
 
 #: The default budget of `compare` without --full / --n-timesteps: a few minutes on a laptop
@@ -200,7 +200,10 @@ def main(argv: Sequence[str]) -> None:
     except (RuntimeError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
-    failed = [s for s in statuses if s.get("state") != "done"]
+    for status in statuses:
+        if status.get("state") == NON_FINITE:
+            print(f"run {status.get('algo')} seed {status.get('seed')} stopped on a non-finite value: {status.get('reason')}")
+    failed = [s for s in statuses if s.get("state") not in SETTLED]
     for status in failed:
         print(f"run {status.get('algo')} seed {status.get('seed')} {status.get('state')}: {status.get('log', '')}")
     if len(failed) < len(statuses):

@@ -11,9 +11,10 @@ Layout of ``--out``::
         train.log                 stdout and stderr of the run
         logs/                     the zoo's log folder (model, evaluations.npz, monitor.csv, config)
         q_diagnostic.npz          the held-out Q / overestimation series
-        status.json               written last: {"state": "done" | "failed", "code": {version, commit}, "machine", ...}
+        status.json               written last: {"state": "done" | "non-finite" | "failed", "code", "machine", ...}
 
-A run counts as finished only once its ``status.json`` says ``done``. Runs checkpoint every ``checkpoint_freq``
+A run counts as finished only once its ``status.json`` says ``done``, or ``non-finite`` where the non-finite guard
+stopped it (its ``result.json`` then holds the evaluations made before the stop; it is not rerun). Runs checkpoint every ``checkpoint_freq``
 env steps (default: a tenth of the budget) into ``logs/<algo>/<env>_1/checkpoints/``; an unfinished run is
 resumed from its newest checkpoint (the same final model as an uninterrupted run), or redone from scratch when
 it has none. A run stopped after its training ended but before its status was written (its final model is saved
@@ -222,9 +223,34 @@ def execute_run(run: RunSpec) -> dict[str, Any]:
     return _finish(folder, run, status)
 
 
+#: The state of a run that the non-finite guard stopped (``check_finite=True``): it is not rerun, since the guard
+#: stops it before any parameter is updated and a rerun would stop at the same step
+NON_FINITE = "non-finite"
+#: The states of a run that a rerun of its grid does not run again
+SETTLED = ("done", NON_FINITE)
+
+
+def non_finite_stop(log: Path) -> str | None:
+    """The message of the ``NonFiniteError`` that ended a run, read from its ``train.log``, or None."""
+    try:
+        lines = log.read_text(errors="replace").splitlines()
+    except OSError:
+        return None
+    found = [line for line in lines if "NonFiniteError: " in line]
+    return found[-1].split("NonFiniteError: ", 1)[1].strip() if found else None
+
+
 def _finish(folder: Path, run: RunSpec, status: dict[str, Any]) -> dict[str, Any]:
     """A run's last steps: once its training ended well, delete its checkpoints and export its results; then
-    write its status."""
+    write its status. A run that the non-finite guard stopped keeps its checkpoints and exports the evaluations it
+    made, marked as stopped (``result.json``'s ``stopped``)."""
+    reason = non_finite_stop(folder / "train.log") if status["state"] == "failed" else None
+    if reason is not None:
+        try:
+            export_result(folder, run.algo, run.grid.env, stopped=reason)
+            status.update(state=NON_FINITE, reason=reason)
+        except (OSError, ValueError, KeyError) as error:
+            status["reason"] = f"stopped on a non-finite value; no results to export: {error!r}"
     if status["state"] == "done":
         for checkpoints in folder.glob("logs/*/*/checkpoints"):
             shutil.rmtree(checkpoints, ignore_errors=True)  # the run is done: its final model is saved
@@ -264,19 +290,23 @@ def finished_model(folder: Path, algo: str, env: str) -> Path | None:
     return None
 
 
-def export_result(folder: Path, algo: str, env: str) -> None:
-    """Write ``result.json``: the run's evaluation, episode and Q-diagnostic series, in plain JSON (committable)."""
+def export_result(folder: Path, algo: str, env: str, stopped: str | None = None) -> None:
+    """
+    Write ``result.json``: the run's evaluation, episode and Q-diagnostic series, in plain JSON (committable).
+    ``stopped``: the reason a run ended before its budget; it is recorded, and the run may have no evaluation yet.
+    """
     import numpy as np
 
     name = zoo_name(env)
     logs = sorted((folder / "logs").glob(f"{algo}/{name}_*"))
     if not logs:
         raise ValueError(f"no zoo log folder under {folder / 'logs'}")
-    evaluations = np.load(logs[0] / "evaluations.npz")
-    result: dict[str, Any] = {
-        "timesteps": evaluations["timesteps"].tolist(),
-        "episode_returns": evaluations["results"].tolist(),
-    }
+    result: dict[str, Any] = {"timesteps": [], "episode_returns": []}
+    if stopped is None or (logs[0] / "evaluations.npz").exists():
+        evaluations = np.load(logs[0] / "evaluations.npz")
+        result = {"timesteps": evaluations["timesteps"].tolist(), "episode_returns": evaluations["results"].tolist()}
+    if stopped is not None:
+        result["stopped"] = stopped
     monitors = sorted(logs[0].glob("*monitor.csv"))
     if monitors:
         lengths = np.loadtxt(monitors[0], delimiter=",", skiprows=2, usecols=1, ndmin=1)
@@ -447,6 +477,9 @@ def _account(progress: Progress, run: RunSpec, status: dict[str, Any], running: 
             progress.line(f"finished {run.name} in {status['seconds']:.0f}s")
         else:  # its training had ended before the grid was stopped
             progress.line(f"finished {run.name}: its training had ended; results exported")
+    elif status["state"] == NON_FINITE:  # an outcome of its hyperparameters, not a fault: counted as settled
+        progress.done += 1
+        progress.line(f"stopped {run.name} on a non-finite value: {status['reason']}")
     else:
         progress.failed += 1
         progress.line(f"FAILED {run.name}: see {status.get('log')}")
@@ -493,7 +526,7 @@ def run_grid(
     with grid_lock(out):
         check_grid(grid, out)
         runs = grid_runs(grid, out)
-        todo = [run for run in runs if (run_status(Path(run.folder)) or {}).get("state") != "done"]
+        todo = [run for run in runs if (run_status(Path(run.folder)) or {}).get("state") not in SETTLED]
         progress = Progress(len(runs), workers, already_done=len(runs) - len(todo), interval=interval)
         progress.line(f"{len(todo)} of {len(runs)} runs to do on {out}")
         if todo:
@@ -512,7 +545,7 @@ def record_codes(out: Path, statuses: list[dict[str, Any]]) -> None:
     codes: list[dict[str, Any]] = []
     for status in statuses:
         code = status.get("code") or {}
-        if status.get("state") == "done" and code not in codes:
+        if status.get("state") in SETTLED and code not in codes:
             codes.append(code)
     spec["code"] = codes
     spec_file.write_text(json.dumps(spec, indent=2))
