@@ -831,4 +831,5 @@ def test_a_run_stopped_on_a_non_finite_value_keeps_its_evaluations_and_is_not_re
     # control: the same grid at a finite learning rate finishes, with evaluations to its end
     [finite] = run_grid(GridSpec(algos=("dqn",), seeds=(0,), **TINY), tmp_path / "finite", workers=1, interval=1)
     assert finite["state"] == "done" and "stopped" not in json.loads(
-        (tmp_path / "finite" / "runs" / "dqn" / "seed0" / "result.json").read_text())
+        (tmp_path / "finite" / "runs" / "dqn" / "seed0" / "result.json").read_text()
+    )

@@ -8,6 +8,7 @@
     sb3-tedqn report runs/cartpole                               # re-render the report, no training
     sb3-tedqn report runs/all --aggregate runs/a runs/b --pair tedqn dqn   # P(A > B) over several tasks
     sb3-tedqn report runs/all --summary runs/a runs/b            # P(TEDQN > X) per task, one table and figure
+    sb3-tedqn report runs/sweep --sensitivity learning_rate --pair tedqn dqn   # which arm works off the entry
 """
 
 import argparse
@@ -111,6 +112,20 @@ def _parser() -> argparse.ArgumentParser:
     )
     report.add_argument("--default", default=None, help="with --sweep: KEY's value for plain labels (the entry's)")
     report.add_argument(
+        "--sensitivity",
+        nargs="+",
+        default=None,
+        metavar="KEY",
+        help="instead: the sensitivity report of a sweep changing one KEY at a time (labels arm@KEY=value): which arm "
+        "works on which configuration, and each --pair's P(A > B) per configuration and over them (sensitivity.*)",
+    )
+    report.add_argument(
+        "--grids", nargs="+", default=None, metavar="GRID",
+        help="with --sensitivity: over every configuration of the GRID folders' sensitivity reports, into OUT",
+    )  # fmt: skip
+    report.add_argument("--floor", type=float, default=None, help="with --sensitivity: the score of a run's evaluations "
+                        "after a non-finite stop (default: the grid's lowest evaluation)")  # fmt: skip
+    report.add_argument(
         "--pair",
         nargs=2,
         action="append",
@@ -133,6 +148,24 @@ def _fail(message: str) -> NoReturn:
     sys.exit(2)
 
 
+def _sensitivity(args: argparse.Namespace) -> None:
+    from sb3_tedqn.compare.sensitivity import make_sensitivity, make_sensitivity_aggregate
+
+    pairs, names = [(a, b) for a, b in args.pair or []], dict(args.name or [])
+    if not pairs:
+        _fail("--sensitivity needs at least one --pair A B (arms, e.g. --pair tedqn dqn)")
+    try:
+        if args.grids:
+            make_sensitivity_aggregate(args.grids, args.out, pairs, names, reps=args.bootstrap_reps)
+        elif not (Path(args.out) / "grid.json").is_file():
+            _fail(f"report: {args.out} holds no grid (no grid.json); give the --out folder of a compare run")
+        else:
+            make_sensitivity(args.out, tuple(args.sensitivity), pairs, names, threshold=args.threshold,
+                             floor=args.floor, reps=args.bootstrap_reps)  # fmt: skip
+    except ValueError as error:
+        _fail(str(error))
+
+
 def _report(args: argparse.Namespace) -> None:
     if args.summary:
         from sb3_tedqn.compare.summary import BASELINES, CENTRAL, make_summary
@@ -142,6 +175,9 @@ def _report(args: argparse.Namespace) -> None:
                          baselines=tuple(args.baselines or BASELINES), names=dict(args.name or []))  # fmt: skip
         except ValueError as error:
             _fail(str(error))
+        return
+    if args.sensitivity:
+        _sensitivity(args)
         return
     if args.aggregate:
         from sb3_tedqn.compare.aggregate import make_aggregate

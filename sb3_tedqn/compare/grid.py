@@ -11,14 +11,15 @@ Layout of ``--out``::
         train.log                 stdout and stderr of the run
         logs/                     the zoo's log folder (model, evaluations.npz, monitor.csv, config)
         q_diagnostic.npz          the held-out Q / overestimation series
-        status.json               written last: {"state": "done" | "non-finite" | "failed", "code", "machine", ...}
+        status.json               written last: {"state": "done" | "non-finite" | "failed", "code", ...}
 
 A run counts as finished only once its ``status.json`` says ``done``, or ``non-finite`` where the non-finite guard
-stopped it (its ``result.json`` then holds the evaluations made before the stop; it is not rerun). Runs checkpoint every ``checkpoint_freq``
-env steps (default: a tenth of the budget) into ``logs/<algo>/<env>_1/checkpoints/``; an unfinished run is
-resumed from its newest checkpoint (the same final model as an uninterrupted run), or redone from scratch when
-it has none. A run stopped after its training ended but before its status was written (its final model is saved
-and whole) is not trained again: its results are exported from its files. A finished run's checkpoints are deleted.
+stopped it (its ``result.json`` then holds the evaluations made before the stop; it is not rerun). Runs
+checkpoint every ``checkpoint_freq`` env steps (default: a tenth of the budget) into
+``logs/<algo>/<env>_1/checkpoints/``; an unfinished run is resumed from its newest checkpoint (the same final
+model as an uninterrupted run), or redone from scratch when it has none. A run stopped after its training ended
+but before its status was written (its final model is saved and whole) is not trained again: its results are
+exported from its files. A finished run's checkpoints are deleted.
 """
 
 import dataclasses

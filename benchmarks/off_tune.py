@@ -1,0 +1,147 @@
+"""
+The off-tune study's grids (docs/off-tune.md): on each task, DQN, DQN + LayerNorm and the recommended setting on
+the task's entry and on the entry with one hyperparameter changed (the learning rate or the target period, by the
+multipliers below), one ``sb3-tedqn compare`` grid a task.
+
+    python -m benchmarks.off_tune --print                    # the compare commands, one a task
+    python -m benchmarks.off_tune --out runs/off-tune        # run them in turn (resumable: rerun to go on)
+    python -m benchmarks.off_tune --out runs/off-tune --tasks CartPole-v1
+    python -m benchmarks.off_tune --out runs/off-tune --export docs/results   # the settled runs' files, to commit
+
+The entry's own cells are the committed grids' runs of the same seeds (a test shows that the code reproduces
+them): they are copied into each grid's folder before its first run, so that ``compare`` counts them as done.
+"""
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from sb3_tedqn.compare.grid import SETTLED
+from sb3_tedqn.zoo import hyperparams_file
+from sb3_tedqn.zoo.hyperparams import load_entry
+
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
+ARMS = ("dqn", "dqn@layer_norm=true", "tedqn@layer_norm=true,target_decay=0.2")
+LOW_DIMENSIONAL = {"learning_rate": (0.25, 4, 16), "target_update_interval": (0.1, 4)}
+PIXELS = {"learning_rate": (4,), "target_update_interval": (0.1,)}
+
+
+@dataclass(frozen=True)
+class Task:
+    env: str
+    reference: str  # the committed grid whose runs are the entry's cells
+    seeds: tuple[int, ...]
+    eval_freq: int
+    multipliers: dict[str, tuple[float, ...]]
+    setting: str | None = None
+
+    @property
+    def name(self) -> str:
+        return f"{self.env.replace('/', '-')}-off-tune"
+
+    def entry(self) -> dict:
+        return load_entry(hyperparams_file("dqn"), self.env, self.setting)
+
+    def values(self) -> dict[str, list[str]]:
+        """key -> the changed values, as written in the labels (decimal, read back by YAML as numbers)."""
+        entry, values = self.entry(), {}
+        for key, multipliers in self.multipliers.items():
+            written = []
+            for multiplier in multipliers:
+                value = float(entry[key]) * multiplier
+                text = f"{value:.6g}" if key == "learning_rate" else str(round(value))
+                if not isinstance(yaml.safe_load(text), (int, float)):
+                    raise ValueError(f"{key}={text} would not read back as a number")
+                written.append(text)
+            values[key] = written
+        return values
+
+    def labels(self) -> list[str]:
+        changed = [f"{key}={value}" for key, values in self.values().items() for value in values]
+        return [*ARMS, *(f"{arm}{',' if '@' in arm else '@'}{change}" for change in changed for arm in ARMS)]
+
+    def command(self, out: Path) -> list[str]:
+        command = ["sb3-tedqn", "compare", "--env", self.env, "--full", "--seed-list", *map(str, self.seeds),
+                   "--algos", *self.labels(), "--eval-freq", str(self.eval_freq), "--eval-episodes", "10",
+                   "--workers", "2", "--out", str(out / self.name)]  # fmt: skip
+        return [*command[:4], "--setting", self.setting, *command[4:]] if self.setting else command
+
+
+LOW = tuple(range(30, 35))
+TASKS = {
+    task.env: task
+    for task in (
+        Task("CartPole-v1", "CartPole-v1-adopt-confirm", LOW, 5_000, LOW_DIMENSIONAL),
+        Task("MountainCar-v0", "MountainCar-v0-adopt-confirm", LOW, 10_000, LOW_DIMENSIONAL),
+        Task("Acrobot-v1", "Acrobot-v1-adopt-confirm", LOW, 10_000, LOW_DIMENSIONAL),
+        Task("LunarLander-v3", "LunarLander-v3-adopt-confirm", LOW, 10_000, LOW_DIMENSIONAL),
+        Task("MinAtar/Breakout-v1", "MinAtar-Breakout-v1", tuple(range(5)), 50_000, PIXELS, "minatar-1m"),
+        Task("MinAtar/Asterix-v1", "MinAtar-Asterix-v1", tuple(range(5)), 50_000, PIXELS, "minatar-1m"),
+    )
+}
+
+
+def seed_entry_cells(task: Task, out: Path) -> int:
+    """Copy the reference grid's finished runs of the entry's arms and seeds into the grid's folder (once)."""
+    copied = 0
+    for arm in ARMS:
+        for seed in task.seeds:
+            source = RESULTS / task.reference / "runs" / arm / f"seed{seed}"
+            target = out / task.name / "runs" / arm / f"seed{seed}"
+            if not (target / "status.json").exists():
+                target.mkdir(parents=True, exist_ok=True)
+                for name in ("result.json", "status.json"):  # the status last: it marks the run as done
+                    shutil.copy2(source / name, target / name)
+                copied += 1
+    return copied
+
+
+def export(task: Task, out: Path, to: Path) -> int:
+    """Copy a grid's committable files (``grid.json``, each settled run's ``result.json`` and ``status.json``) to
+    ``to/<grid>``; returns the number of runs copied. Runs still going are left out."""
+    source, target = out / task.name, to / task.name
+    if not (source / "grid.json").exists():
+        return 0
+    target.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(source / "grid.json", target / "grid.json")
+    copied = 0
+    for status in sorted(source.glob("runs/*/seed*/status.json")):
+        if json.loads(status.read_text()).get("state") in SETTLED and (status.parent / "result.json").exists():
+            run = target / status.parent.relative_to(source)
+            run.mkdir(parents=True, exist_ok=True)
+            for name in ("result.json", "status.json"):
+                shutil.copy2(status.parent / name, run / name)
+            copied += 1
+    return copied
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("runs/off-tune"))
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--print", action="store_true", help="print the commands, run nothing")
+    parser.add_argument("--export", type=Path, default=None, metavar="DIR", help="copy the settled runs to DIR, run nothing")
+    args = parser.parse_args()
+    for env in args.tasks:
+        task = TASKS[env]
+        if args.export is not None:
+            print(f"{task.name}: {export(task, args.out, args.export)} runs")
+            continue
+        command = task.command(args.out)
+        if args.print:
+            print(" ".join(command))
+            continue
+        print(f"== {env}: {seed_entry_cells(task, args.out)} entry cells copied from {task.reference}", flush=True)
+        code = subprocess.run(command).returncode
+        if code not in (0, 1):  # 1: some run failed (it is retried by a rerun); anything else stops the study
+            sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,54 @@
+"""The off-tune study's grids (benchmarks/off_tune.py): the labels hold the page's values, and the entry's cells
+are the committed grids' runs."""
+
+import json
+
+import pytest
+import yaml
+
+from benchmarks.off_tune import ARMS, TASKS, export, seed_entry_cells
+from sb3_tedqn.compare.grid import parse_label
+
+
+@pytest.mark.parametrize("env", list(TASKS))
+def test_each_label_changes_one_value_of_the_entry_by_a_multiplier_of_the_page(env):
+    task = TASKS[env]
+    entry = task.entry()
+    pixels = env.startswith("MinAtar")
+    expected = {("learning_rate", 4), ("target_update_interval", 0.1)} | (
+        set() if pixels else {("learning_rate", 0.25), ("learning_rate", 16), ("target_update_interval", 4)}
+    )
+    seen = {}
+    for label in task.labels():
+        _, overrides = parse_label(label)
+        changed = {k: v for k, v in overrides.items() if k not in ("layer_norm", "target_decay")}
+        name, _, spec = label.partition("@")
+        kept = [item for item in spec.split(",") if item and not item.startswith(("learning_rate=", "target_update"))]
+        arm = name + ("@" + ",".join(kept) if kept else "")
+        assert arm in ARMS
+        if not changed:
+            continue
+        [(key, value)] = changed.items()
+        assert isinstance(value, (int, float))  # read back as a number, not a string
+        multiplier = round(value / float(entry[key]), 6)
+        seen.setdefault((key, multiplier), set()).add(arm)
+    assert set(seen) == expected
+    assert all(arms == set(ARMS) for arms in seen.values())  # every configuration has the three arms
+    assert len(task.labels()) == 3 * (1 + len(expected))
+
+
+def test_the_entry_cells_are_copied_from_the_reference_grid_and_exported(tmp_path):
+    task = TASKS["CartPole-v1"]
+    assert seed_entry_cells(task, tmp_path / "out") == 15
+    assert seed_entry_cells(task, tmp_path / "out") == 0  # once
+    copied = tmp_path / "out" / task.name / "runs" / "dqn" / "seed30" / "result.json"
+    from benchmarks.off_tune import RESULTS
+
+    assert copied.read_text() == (RESULTS / task.reference / "runs" / "dqn" / "seed30" / "result.json").read_text()
+    (tmp_path / "out" / task.name / "grid.json").write_text(json.dumps({"env": task.env}))
+    running = tmp_path / "out" / task.name / "runs" / "dqn@learning_rate=0.0092" / "seed30"
+    running.mkdir(parents=True)
+    (running / "status.json").write_text(json.dumps({"state": "running"}))
+    assert export(task, tmp_path / "out", tmp_path / "docs") == 15  # the running one is left out
+    assert not (tmp_path / "docs" / task.name / "runs" / "dqn@learning_rate=0.0092").exists()
+    assert yaml.safe_load((tmp_path / "docs" / task.name / "grid.json").read_text()) == {"env": task.env}

@@ -1,0 +1,178 @@
+"""
+The code that ships trains as the code of the committed grids whose runs later studies reuse.
+
+Two sets of grids are reused: the MinAtar study's five games (``docs/results/MinAtar-<Game>-v1``), whose seeds
+0–4 are the entry's cells of the off-tune study's MinAtar grids, and the adopt-blind confirmation's four grids
+(``docs/results/<task>-adopt-confirm``), whose seeds 30–34 are its low-dimensional entry cells. Each set ran from
+one commit, recorded in its grids' ``grid.json``. A whole cell takes minutes to half an hour, so what is rerun here
+is a short cell of a grid: its own settings (entry, evaluation episodes aside, the Q diagnostic), its arms, one of
+its seeds, a short budget. Its ``result.json`` (every evaluation, every episode end, every Q diagnostic) must
+equal, bit for bit, the same short cell run from the grids' commit, committed under ``reproductions/<machine>/short/``
+beside the grid. A change to the training path that alters any number (the lean forward passes, the optimizer
+step, the ensemble's target, LayerNorm, the diagnostic) fails here; the grids then need rerunning.
+
+As for the CartPole-v1 reproduction (``test_reproduce_grid``), bit-identity holds only on the kind of processor
+that recorded it. On a kind with no recording the rerun passes if it equals a recorded kind's; otherwise the test
+checks that the same short cell run twice gives the same numbers, and skips, naming the machine. A recording
+for another kind comes from the grids' commit: this file run by the Python of an environment installed from a
+worktree of that commit (``record`` refuses other code), from this checkout's root:
+
+    <worktree>/.venv/bin/python tests/test_reproduce_cells.py --record minatar
+    <worktree>/.venv/bin/python tests/test_reproduce_cells.py --record adopt-confirm
+"""
+
+import json
+import re
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from sb3_tedqn.compare import GridSpec, run_grid
+from sb3_tedqn.compare.provenance import code_version, machine, machine_name
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+RECOMMENDED = "tedqn@layer_norm=true,target_decay=0.2"
+ARMS = ("dqn", "dqn@layer_norm=true", RECOMMENDED)
+
+
+@dataclass(frozen=True)
+class Short:
+    """A short cell of a committed grid: its arms, one seed, ``n_timesteps`` env steps, evaluated twice."""
+
+    grid: str
+    labels: tuple[str, ...]
+    seed: int
+    n_timesteps: int
+    family: str  # the set of grids that ran from one commit
+
+    @property
+    def folder(self) -> Path:
+        return RESULTS / self.grid
+
+    def spec(self) -> GridSpec:
+        saved = json.loads((self.folder / "grid.json").read_text())
+        half = self.n_timesteps // 2
+        return GridSpec(
+            env=saved["env"], algos=self.labels, seeds=(self.seed,), n_timesteps=self.n_timesteps,
+            setting=saved["setting"], eval_freq=half, eval_episodes=3, q_eval_freq=half, params=tuple(saved["params"]),
+        )  # fmt: skip
+
+
+#: family -> the grids that ran from its one commit
+FAMILIES = {
+    "minatar": tuple(f"MinAtar-{game}-v1" for game in ("Asterix", "Breakout", "Freeway", "Seaquest", "SpaceInvaders")),
+    "adopt-confirm": tuple(
+        f"{task}-adopt-confirm" for task in ("CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3")
+    ),
+}
+SHORTS = (
+    Short("MinAtar-Breakout-v1", ("dqn", RECOMMENDED), 0, 10_000, "minatar"),  # 1,250 gradient steps
+    Short("CartPole-v1-adopt-confirm", ARMS, 30, 3_000, "adopt-confirm"),
+    Short("MountainCar-v0-adopt-confirm", ARMS, 30, 3_000, "adopt-confirm"),
+    Short("Acrobot-v1-adopt-confirm", ARMS, 30, 2_000, "adopt-confirm"),
+    Short("LunarLander-v3-adopt-confirm", ARMS, 30, 2_000, "adopt-confirm"),
+)
+
+
+def folder_name(record: dict) -> str:
+    """A machine record as a folder name (the CartPole-v1 reproductions' form)."""
+    return re.sub(r"[^A-Za-z0-9.+-]+", "_", machine_name(record))
+
+
+def family_commit(family: str) -> str:
+    """The commit every grid of a family ran from (one, recorded in each grid.json)."""
+    commits = {code["commit"] for grid in FAMILIES[family]
+               for code in json.loads((RESULTS / grid / "grid.json").read_text())["code"]}  # fmt: skip
+    assert len(commits) == 1, (family, commits)
+    return commits.pop()
+
+
+def run_short(short: Short, out: Path) -> dict[str, dict]:
+    """Each arm's ``result.json`` of the short cell, run through the grid machinery under ``out``."""
+    statuses = run_grid(short.spec(), out, workers=2)
+    assert all(status["state"] == "done" for status in statuses), statuses
+    return {label: json.loads((out / "runs" / label / f"seed{short.seed}" / "result.json").read_text())
+            for label in short.labels}  # fmt: skip
+
+
+def recordings(short: Short) -> dict[str, Path]:
+    """Each recorded kind of processor's folder of the short cell."""
+    return {folder.parent.name: folder for folder in sorted(short.folder.glob("reproductions/*/short"))}
+
+
+def recorded(short: Short, folder: Path) -> dict[str, dict]:
+    return {label: json.loads((folder / label / f"seed{short.seed}" / "result.json").read_text())
+            for label in short.labels}  # fmt: skip
+
+
+@pytest.mark.ci  # each a few short runs side by side, up to half a minute; .ci/run runs them after `make test`
+@pytest.mark.parametrize("short", SHORTS, ids=[short.grid for short in SHORTS])
+def test_a_short_cell_of_a_reused_grid_is_reproduced_bit_for_bit(short, tmp_path):
+    results = run_short(short, tmp_path / "run")
+    # control: the comparison tells runs apart (the arms' numbers differ)
+    assert results[short.labels[0]]["q"] != results[short.labels[-1]]["q"]
+    here = machine_name(machine())
+    own = recordings(short).get(folder_name(machine()))
+    if own is not None:  # this kind has a recording from the grids' commit: it must hold bit for bit
+        for label, committed in recorded(short, own).items():
+            hint = f"{label}, compared with {own.relative_to(ROOT)}; this machine: {here}"
+            assert results[label].keys() == committed.keys(), hint
+            for key in committed:
+                assert results[label][key] == committed[key], f"{key} differs from the grids' code ({hint})"
+        return
+    if any(recorded(short, folder) == results for folder in recordings(short).values()):  # as a recorded kind
+        return
+    again = run_short(short, tmp_path / "again")
+    assert again == results, f"two runs of the same short cell differ on this machine ({here}): not deterministic"
+    pytest.skip(
+        f"bit-for-bit reproduction of {short.grid}'s code not checked: no recording for this kind of processor "
+        f"({here}), and the rerun differs from every recorded kind's ({', '.join(recordings(short))}); checked "
+        f"instead: two reruns here are identical. To check it on this kind, record one from the grids' commit "
+        f"(`<worktree>/.venv/bin/python tests/test_reproduce_cells.py --record {short.family}`, the worktree at "
+        f"{family_commit(short.family)[:12]})"
+    )
+
+
+@pytest.mark.parametrize("short", SHORTS, ids=[short.grid for short in SHORTS])
+def test_the_recordings_come_from_the_grids_commit_and_machine(short):
+    """Each recording was trained from the commit its grids ran from, on the machine its folder names."""
+    assert recordings(short), f"no recording of the short cell of {short.grid} is committed"
+    commit = family_commit(short.family)
+    for name, folder in recordings(short).items():
+        for label in short.labels:
+            status = json.loads((folder / label / f"seed{short.seed}" / "status.json").read_text())
+            assert status["state"] == "done" and status["algo"] == label, (name, label)
+            assert status["code"]["commit"] == commit, (name, label, status["code"])
+            assert folder_name(status["machine"]) == name, (name, label)
+
+
+def record(family: str) -> None:
+    """Run a family's short cells with the imported code; copy their files under ``reproductions/<machine>/short``."""
+    import tempfile
+
+    commit = code_version()["commit"]
+    if commit != family_commit(family):
+        sys.exit(f"record from the grids' commit {family_commit(family)[:12]} (this code is {commit})")
+    for short in (short for short in SHORTS if short.family == family):
+        with tempfile.TemporaryDirectory() as tmp:
+            run_short(short, Path(tmp))
+            for label in short.labels:
+                run = Path(tmp) / "runs" / label / f"seed{short.seed}"
+                target = short.folder / "reproductions" / folder_name(machine()) / "short" / label / f"seed{short.seed}"
+                target.mkdir(parents=True, exist_ok=True)
+                shutil.copy(run / "result.json", target / "result.json")
+                status = json.loads((run / "status.json").read_text())
+                status.pop("log", None)
+                (target / "status.json").write_text(json.dumps(status, indent=2))
+                print(f"recorded {target}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3 or sys.argv[1] != "--record" or sys.argv[2] not in FAMILIES:
+        sys.exit(f"usage: <python of an environment at the grids' commit> tests/test_reproduce_cells.py --record "
+                 f"{{{','.join(FAMILIES)}}}")  # fmt: skip
+    record(sys.argv[2])
