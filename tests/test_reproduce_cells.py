@@ -94,7 +94,9 @@ def family_commit(family: str) -> str:
 def run_short(short: Short, out: Path) -> dict[str, dict]:
     """Each arm's ``result.json`` of the short cell, run through the grid machinery under ``out``."""
     statuses = run_grid(short.spec(), out, workers=2)
-    assert all(status["state"] == "done" for status in statuses), statuses
+    failed = [status for status in statuses if status["state"] != "done"]
+    logs = [Path(status["log"]).read_text()[-3000:] for status in failed if Path(status.get("log", "")).is_file()]
+    assert not failed, (failed, logs)
     return {label: json.loads((out / "runs" / label / f"seed{short.seed}" / "result.json").read_text())
             for label in short.labels}  # fmt: skip
 
