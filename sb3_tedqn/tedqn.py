@@ -8,8 +8,7 @@ from typing import Any, ClassVar, TypeVar
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import load_from_zip_file
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TensorDict
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule
 from torch.nn import functional as F
 
@@ -27,7 +26,9 @@ from sb3_tedqn.arguments import (
 )
 from sb3_tedqn.buffer_choice import choose_replay_buffer
 from sb3_tedqn.checkpoint.methods import ResumableMixin
-from sb3_tedqn.train_metrics import record_train_diagnostics
+from sb3_tedqn.sb3_files import SB3FilesMixin
+from sb3_tedqn.step_functions import StepFunctionsMixin
+from sb3_tedqn.train_metrics import DiagnosticsMixin
 from sb3_tedqn.finite import NonFiniteError
 from sb3_tedqn.member_copies import warn_if_members_are_copies
 from sb3_tedqn.policies import SB3_POLICIES, CnnPolicy, MlpPolicy, MultiInputPolicy, TEDQNPolicy, has_mode_dependent_module
@@ -46,7 +47,7 @@ _NOT_SAVED = ("target_decay_schedule", "_mode_dependent", "_last_step", "_one", 
 SelfTEDQN = TypeVar("SelfTEDQN", bound="TEDQN")
 
 
-class TEDQN(ResumableMixin, RolloutMixin):
+class TEDQN(ResumableMixin, DiagnosticsMixin, SB3FilesMixin, StepFunctionsMixin, RolloutMixin):
     """
     Temporal-ensemble DQN (TEDQN, Chen et al. 2018, "Ensemble Network Architecture for Deep Reinforcement Learning").
 
@@ -274,34 +275,6 @@ class TEDQN(ResumableMixin, RolloutMixin):
             loss = F.smooth_l1_loss(current_q, target_q)
         return loss, current_q, target_q, values, member_q
 
-    def _optimizer_step(self) -> None:
-        """Gradient clipping and the optimizer step, as in DQN (the function compiled with compile_train_step)."""
-        th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-        self.policy.optimizer.step()
-
-    def _eager_optimizer_step(self) -> None:
-        """DQN's gradient clipping and optimizer step, on the lean path where it applies (:mod:`sb3_tedqn.lean`), with
-        no step taken on a non-finite gradient (``check_finite``)."""
-        if self._clip_parameters is not None and self._clip_policy is self.policy:
-            norm = lean.clip_grad_norm(self._clip_parameters, self.max_grad_norm)
-        else:
-            norm = th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-        if self.check_finite:
-            finite.check_gradient_norm(norm, self, self._gradient_step)
-        if lean.lean_optimizer(self.policy.optimizer):
-            lean.foreach_step(self.policy.optimizer)
-        else:
-            self.policy.optimizer.step()
-
-    def _train_step_functions(self) -> tuple[Any, Any]:
-        """(step_loss, optimizer_step): the methods themselves, or their torch.compile'd versions (built once)."""
-        if not self.compile_train_step:
-            return self._step_loss, self._eager_optimizer_step
-        if self._compiled_step is None:
-            options = {} if self.compile_train_step is True else dict(self.compile_train_step)
-            self._compiled_step = (th.compile(self._step_loss, **options), th.compile(self._optimizer_step, **options))
-        return self._compiled_step
-
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         # Switch to train mode (this affects batch norm / dropout)
         self.policy.set_training_mode(True)
@@ -345,19 +318,6 @@ class TEDQN(ResumableMixin, RolloutMixin):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", lean.mean(losses))
 
-    def dump_logs(self) -> None:
-        self._record_diagnostics()
-        super().dump_logs()
-
-    def _record_diagnostics(self) -> None:
-        """Metrics of the last gradient step, before the logs are written (see "Logged metrics")."""
-        if self._last_step is not None:
-            n_targets = len(self._last_step[5])  # 1 where the step was DQN's (engage not engaged yet)
-            record_train_diagnostics(self.logger, self._last_step, self.policy.target_ensemble, n_targets)
-            self._last_step = None
-        if self.engage is not None:
-            self.logger.record("train/engaged", int(self.engage_state["engaged"]))
-
     def learn(
         self: SelfTEDQN,
         total_timesteps: int,
@@ -377,24 +337,6 @@ class TEDQN(ResumableMixin, RolloutMixin):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
-
-    def set_parameters(
-        self,
-        load_path_or_dict: str | TensorDict,
-        exact_match: bool = True,
-        device: th.device | str = "auto",
-    ) -> None:
-        """
-        SB3's ``set_parameters``. Parameters saved by ``stable_baselines3.DQN`` (no target ensemble in the policy)
-        load too: with K > 1 the ensemble starts from their target network, as a new model's starts from its own.
-        """
-        if isinstance(load_path_or_dict, dict):
-            params: dict[str, Any] = dict(load_path_or_dict)
-        else:
-            _, params, _ = load_from_zip_file(load_path_or_dict, device=device, load_data=False)
-        if "policy" in params:
-            params["policy"] = self.policy.target_ensemble.state_from_target(params["policy"], prefix="target_ensemble.")
-        super().set_parameters(params, exact_match=exact_match, device=device)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), *_NOT_SAVED]

@@ -3,9 +3,11 @@
 from typing import Any
 
 import torch as th
+from stable_baselines3 import DQN as SB3DQN
 from stable_baselines3.common.logger import Logger
 
 from sb3_tedqn.ensemble import TargetEnsemble
+from sb3_tedqn.policies import TEDQNPolicy
 from sb3_tedqn.targets import td_target, temporal_ensemble
 
 
@@ -30,3 +32,25 @@ def record_train_diagnostics(logger: Logger, last_step: tuple[Any, ...], ensembl
     for name, value in zip(names, means[3:], strict=True):
         logger.record(f"train/target_{name}", value)
     logger.record("train/n_targets_held", len(present))
+
+
+class DiagnosticsMixin(SB3DQN):
+    """Writes the last gradient step's metrics (and whether ``engage`` engaged) with each log dump."""
+
+    _last_step: tuple[Any, ...] | None
+    policy: TEDQNPolicy
+    engage: Any
+    engage_state: dict[str, Any]
+
+    def dump_logs(self) -> None:
+        self._record_diagnostics()
+        super().dump_logs()
+
+    def _record_diagnostics(self) -> None:
+        """Metrics of the last gradient step, before the logs are written (see "Logged metrics")."""
+        if self._last_step is not None:
+            n_targets = len(self._last_step[5])  # 1 where the step was DQN's (engage not engaged yet)
+            record_train_diagnostics(self.logger, self._last_step, self.policy.target_ensemble, n_targets)
+            self._last_step = None
+        if self.engage is not None:
+            self.logger.record("train/engaged", int(self.engage_state["engaged"]))
