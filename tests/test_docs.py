@@ -112,10 +112,19 @@ def test_the_readmes_first_screen_holds_the_answer():
     assert len(re.findall(r"^- \*\*", top, re.M)) == 3  # the three ways to choose
 
 
-def test_the_guides_short_answer_is_three_sentences():
+def short_answer(text: str) -> str:
+    """The guide's short answer: from its bold lead to the commands."""
+    return text.split("**Short answer.**", 1)[1].split("```", 1)[0].strip()
+
+
+def test_the_guides_short_answer_is_three_sentences_and_at_most_80_words():
     text = (ROOT / "docs" / "when.md").read_text()
-    answer = text.split("**Short answer.**", 1)[1].split("```", 1)[0]
-    sentences = re.split(r"(?<=[.)])\s+(?=[A-Z])", answer.strip())
+    answer = short_answer(text)
+    sentences = re.split(r"(?<=[.)])\s+(?=[A-Z])", answer)
     assert len(sentences) == 3, sentences
+    assert len(answer.split()) <= 80, len(answer.split())
+    # control: a 120-word answer, in the page's own form, is caught
+    long = "**Short answer.** " + " ".join(["word"] * 119) + " end.\n\n```bash\nsb3-tedqn diagnose\n```"
+    assert len(short_answer(long).split()) == 120 > 80
     commands = text.split("**Short answer.**", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
     assert commands.count("sb3-tedqn diagnose") == 2
