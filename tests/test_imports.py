@@ -91,3 +91,14 @@ def test_a_type_only_import_back_is_found():
     assert find_circle(import_graph(modules)) == ["pkg.algo", "pkg.choice", "pkg.algo"]
     modules["pkg.choice"] = "def choose():\n    from pkg.algo import Algo\n"  # inside a function: not counted
     assert find_circle(import_graph(modules)) is None
+
+
+def test_the_algorithm_module_and_the_performance_page_keep_room():
+    """tedqn.py holds the algorithm (new machinery goes in a module of its own): under 400 lines with room to
+    spare; docs/performance.md keeps its conclusions (the detail lives in benchmarks/results/): under 10,000
+    characters."""
+    root = Path(__file__).resolve().parents[1]
+    lines = len((root / "sb3_tedqn" / "tedqn.py").read_text().splitlines())
+    assert lines <= 370, f"sb3_tedqn/tedqn.py has {lines} lines: move what is not the algorithm into a module"
+    characters = len((root / "docs" / "performance.md").read_text())
+    assert characters < 10_000, f"docs/performance.md has {characters} characters: move the detail out"
