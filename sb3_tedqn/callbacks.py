@@ -138,11 +138,10 @@ class QDiagnosticCallback(BaseCallback):
         if over and self.warn and self.warned_at is None:
             self.warned_at = self.num_timesteps
             env_id = self.env_id or self.training_env.get_attr("spec", indices=[0])[0].id
-            if getattr(self.model, "n_targets", 1) > 1:  # an ensemble already: the guide's last row
-                what = "The ensemble did not hold them: slow the target updates (a larger target_update_interval)."
-            else:  # what fits the run's class: DQN's advice for DQN, another for DQN + LayerNorm or DDQN
-                sentence, command = instability.advice_for("over_bound", instability.run_kind(self.model), env_id)
-                what = f"{sentence} Next: {command}"
+            # the advice `sb3-tedqn diagnose` gives the same run: DQN's for DQN, another for DQN + LayerNorm, an
+            # ensemble or the recommended setting
+            sentence, command = instability.advice_for("over_bound", instability.run_kind(self.model), env_id)
+            what = f"{sentence} Next: {command}"
             warnings.warn(
                 f"At step {self.num_timesteps} the held-out max Q ({heldout_q:.1f}) passed the bound on true values "
                 f"{bound.value:.1f} = max(r_max, 0) / (1 - gamma), r_max {bound.r_max:g} ({bound.source}): the values "

@@ -80,6 +80,8 @@ def value_over_bound(model: Any, state: dict[str, Any], near: bool = False) -> b
         rewards = model._vec_normalize_env.normalize_reward(rewards)
     bound = max(float(rewards.max()), 0.0) / (1.0 - model.gamma)
     state["q_signal"], state["q_bound"] = float(member_q.max()), bound
+    if np.isnan(state["q_signal"]):  # a NaN value has diverged (with check_finite=False it reaches here)
+        return True
     if near:
         return bound > 0 and state["q_signal"] > NEAR * bound
     return state["q_signal"] > bound + float(np.abs(rewards).max())

@@ -19,6 +19,7 @@ algorithm (``advice_for``):
 """
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -57,11 +58,15 @@ def rewards_are_shaped(rewards: np.ndarray | Sequence[float]) -> bool:
 
 
 def over_bound(heldout_q: float, bound: Bound) -> bool:
-    return float(heldout_q) > bound.value
+    """Whether the held-out max Q passed the bound; a NaN one (a network whose values went NaN) has diverged too."""
+    return math.isnan(float(heldout_q)) or float(heldout_q) > bound.value
 
 
 def overestimating(predicted_q: float, discounted_return: float) -> bool:
-    """Where no bound is useful: the predicted values exceed the returns obtained by more than their own size."""
+    """Where no bound is useful: the predicted values exceed the returns obtained by more than their own size (a NaN
+    prediction counts as diverged)."""
+    if math.isnan(float(predicted_q)):
+        return True
     return float(predicted_q) - float(discounted_return) > max(abs(float(discounted_return)), 1.0)
 
 

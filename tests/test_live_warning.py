@@ -88,10 +88,23 @@ def test_without_a_bound_nothing_is_logged_against_it(tmp_path):
     assert "eval/over_bound" not in records and len(records["eval/heldout_q"]) == 3 and warned == []
 
 
-def test_an_ensemble_over_the_bound_is_told_to_slow_its_target_updates(tmp_path):
-    _, _, [warning] = run(tmp_path, algo=TEDQN, value_bound=-1e9)
-    assert "larger target_update_interval" in str(warning.message)
-    assert "--algo tedqn" not in str(warning.message)
+@pytest.mark.parametrize("recommended", [True, False], ids=["recommended", "tedqn-defaults"])
+def test_an_ensemble_over_the_bound_is_told_what_diagnose_tells_the_same_run(tmp_path, capsys, recommended):
+    """One rule for both: the live warning's advice and `sb3-tedqn diagnose`'s on the saved run, over the bound in
+    each (a bound below every value: --r-max 0 gives 0)."""
+    import json
+
+    class Recommended(TEDQN):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, target_decay=0.2, policy_kwargs=dict(layer_norm=True), **kwargs)
+
+    callback, _, [warning] = run(tmp_path, algo=Recommended if recommended else TEDQN, value_bound=-1e9)
+    callback.model.save(tmp_path / "model.zip")
+    main(["diagnose", str(tmp_path / "model.zip"), "--env", "CartPole-v1", "--r-max", "0", "--json"])
+    diagnosis = json.loads(capsys.readouterr().out)
+    assert diagnosis["verdict"] == "over_bound"
+    assert str(warning.message).split("diverging. ")[1] == f"{diagnosis['advice']} Next: {diagnosis['next']}"
+    assert ("the recommended setting" in diagnosis["run"]) == recommended  # control: two kinds of run, two advices
 
 
 def test_a_single_target_run_of_another_class_gets_the_advice_that_fits_it(tmp_path):
@@ -138,3 +151,21 @@ def test_from_a_zoo_yaml_entry(tmp_path, capsys):
     over = [scalar.value for scalar in accumulator.Scalars("eval/over_bound")]
     assert over and set(over) <= {0.0, 1.0} and max(over) == 1.0
     assert np.isfinite([s.value for s in accumulator.Scalars("eval/heldout_q")]).all()
+
+
+def test_a_nan_value_is_over_the_bound_in_the_warning_in_diagnose_and_in_the_report(tmp_path, monkeypatch):
+    """A network whose values went NaN has diverged: the live warning, the rules `diagnose` applies and the
+    report's count all say over; control: a finite value under the bound is under in each."""
+    import sb3_tedqn.callbacks as callbacks
+    from sb3_tedqn import instability
+    from sb3_tedqn.compare.report import q_summary
+
+    bound = instability.Bound(100.0, 1.0, "test")
+    nan = float("nan")
+    assert instability.over_bound(nan, bound) and instability.overestimating(nan, 5.0)
+    assert not instability.over_bound(99.0, bound) and not instability.overestimating(5.0, 5.0)
+    run_ = {"q": {"timesteps": [0.0], "heldout_q": [nan], "predicted_q": [0.0], "discounted_return": [0.0]}}
+    assert q_summary({"dqn": [run_]})["dqn"]["heldout_q_peak"][0] > bound.value
+    monkeypatch.setattr(callbacks, "max_q", lambda policy, obs: np.full(len(obs), nan))
+    _, records, [warning] = run(tmp_path, value_bound=100.0)
+    assert records["eval/over_bound"] == [1, 1, 1] and "held-out max Q (nan)" in str(warning.message)
