@@ -833,3 +833,29 @@ def test_a_run_stopped_on_a_non_finite_value_keeps_its_evaluations_and_is_not_re
     assert finite["state"] == "done" and "stopped" not in json.loads(
         (tmp_path / "finite" / "runs" / "dqn" / "seed0" / "result.json").read_text()
     )
+
+
+def test_a_grid_with_no_threshold_says_so_instead_of_no_seed_reached(tmp_path):
+    """MinAtar's games have no reward_threshold: the report says "no threshold", not "0/2 reached", and the summary
+    draws no "no seed reached it" cross; control: with a threshold, the seeds that reach it are counted."""
+    from sb3_tedqn.compare.summary import _first, _first_step
+
+    spec = {"env": "MinAtar/Breakout-v1", "algos": ["dqn"], "seeds": [0, 1], "n_timesteps": None,
+            "setting": None, "conf_dir": None, "eval_freq": 500, "eval_episodes": 1, "q_eval_freq": 500,
+            "params": [], "checkpoint_freq": None, "code": []}  # fmt: skip
+    (tmp_path / "grid.json").write_text(json.dumps(spec))
+    for seed, scores in ((0, [1.0, 3.0]), (1, [2.0, 12.0])):
+        run = tmp_path / "runs" / "dqn" / f"seed{seed}"
+        run.mkdir(parents=True)
+        (run / "result.json").write_text(json.dumps({"timesteps": [500, 1000], "episode_returns": [[s] for s in scores]}))
+        (run / "status.json").write_text(json.dumps({"state": "done"}))
+    make_report(tmp_path, reps=50)
+    text = (tmp_path / "report.md").read_text()
+    assert "no reward threshold" in text and "| no threshold |" in text and "0/2" not in text
+    row = json.loads((tmp_path / "report.json").read_text())["table"]["dqn"]
+    assert _first(_first_step(row)) == "no threshold"
+    make_report(tmp_path, reps=50, threshold=9)  # control
+    text = (tmp_path / "report.md").read_text()
+    assert "reward threshold 9.0" in text and "| 1/2 |" in text
+    row = json.loads((tmp_path / "report.json").read_text())["table"]["dqn"]
+    assert _first(_first_step(row)) == "1,000 (1/2)"

@@ -76,6 +76,11 @@ def area(run: dict[str, Any]) -> float:
     return float(np.sum(widths * scores) / steps[-1])
 
 
+def reached(row: dict[str, Any]) -> str:
+    """How many seeds reached the threshold, "k/n"; "no threshold" where there is none to reach (not a failure)."""
+    return "no threshold" if row.get("threshold") is None else f"{row['reached']}/{row['seeds']}"
+
+
 def _median_min_max(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(values)), "min": float(np.min(values)), "max": float(np.max(values))}
 
@@ -244,10 +249,11 @@ def render_markdown(
     value_bound: float | None = None,
 ) -> str:
     threshold = next(iter(table.values()))["threshold"] if table else None
+    stated = (f"reward threshold {threshold}." if threshold is not None
+              else "no reward threshold (the env has none: give --threshold to count the seeds that reach one).")  # fmt: skip
     lines = [f"# {env}: {', '.join(table)}", "",
              f"Seeds {grid['seeds']}; budget: {grid.get('n_timesteps') or FILE_BUDGET} steps; "
-             f"evaluation every {grid['eval_freq']} steps over {grid['eval_episodes']} episodes; "
-             f"reward threshold {threshold}.", "",
+             f"evaluation every {grid['eval_freq']} steps over {grid['eval_episodes']} episodes; {stated}", "",
              f"Code: {grid.get('code_summary', 'unrecorded')}.", "",
              f"Machines: {grid.get('machine_summary', 'unrecorded')} (runs are bit for bit the same only on the "
              "same kind of processor).", "",
@@ -259,7 +265,7 @@ def render_markdown(
         poi = intervals.get("probability_of_improvement", {}).get(algo)
         imp, red = row.get("tedqn_improvement_pct"), row.get("tedqn_std_reduction_pct")
         lines.append(
-            f"| {algo} | {_fmt(row['final'])} | {_fmt(row['best'])} | {row['reached']}/{row['seeds']} | "
+            f"| {algo} | {_fmt(row['final'])} | {_fmt(row['best'])} | {reached(row)} | "
             f"{_fmt(row['reach_step'], 0)} | {_fmt(row['reach_episode'], 0)} | "
             + (f"{iqm['point']:.1f} [{iqm['ci95'][0]:.1f}, {iqm['ci95'][1]:.1f}]" if iqm else "—")
             + " | "
@@ -336,7 +342,7 @@ def _speed_lines(table: dict[str, Any], intervals: dict[str, Any]) -> list[str]:
         lines.append(
             f"| {algo} | {_fmt(row['area'])} | {_interval(intervals.get('iqm_area', {}).get(algo), 1)} | "
             f"{_interval(intervals.get('probability_of_improvement_area', {}).get(algo), 2)} | "
-            f"{row['reached']}/{row['seeds']} | {first} |"
+            f"{reached(row)} | {first} |"
         )
     return [*lines, ""]
 
@@ -413,7 +419,7 @@ def print_table(table: dict[str, Any]) -> None:
     print(f"{'algorithm':>10} | {'final score':>16} | {'best policy':>16} | reached | {'TEDQN vs it':>12}")
     for algo, row in table.items():
         imp = row.get("tedqn_improvement_pct")
-        print(f"{algo:>10} | {_fmt(row['final']):>16} | {_fmt(row['best']):>16} | {row['reached']:>3}/{row['seeds']:<3} | "
+        print(f"{algo:>10} | {_fmt(row['final']):>16} | {_fmt(row['best']):>16} | {reached(row):>7} | "
               + (f"{imp:+11.1f}%" if imp is not None else f"{'—':>12}"))  # fmt: skip
 
 

@@ -99,7 +99,8 @@ def _first_step(row: dict[str, Any]) -> dict[str, Any] | None:
     if budget is None:  # a report rendered before the learning-speed measures
         return None
     median = None if reach is None else reach["median"]
-    return {"median": median, "reached": row["reached"], "seeds": row["seeds"], "budget": budget}
+    step = {"median": median, "reached": row["reached"], "seeds": row["seeds"], "budget": budget}
+    return {**step, "no_threshold": True} if row.get("threshold", 0) is None else step
 
 
 def verdict(ci: list[float], name: str = "TEDQN") -> str:
@@ -126,6 +127,8 @@ def _ci(estimate: dict[str, Any] | None, digits: int) -> str:
 def _first(step: dict[str, Any] | None) -> str:
     if step is None:
         return "—"
+    if step.get("no_threshold"):
+        return "no threshold"
     median = "never" if step["median"] is None else f"{step['median']:,.0f}"
     return f"{median} ({step['reached']}/{step['seeds']})"
 
@@ -211,7 +214,7 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
         names = list(task.get("first_step", {}))
         for offset, name in enumerate(names):
             step = task["first_step"][name]
-            if step is None:
+            if step is None or step.get("no_threshold"):  # nothing to reach: no mark (not a failure to learn)
                 continue
             yy = row + (offset - (len(names) - 1) / 2) * 0.15
             color = "black" if name == c else colors.get(name, "grey")
