@@ -5,7 +5,8 @@ PY ?= python
 
 install:  ## set up a fresh checkout (virtual environment in .venv)
 	python3 -m venv .venv && . .venv/bin/activate && pip install -q --upgrade pip \
-	  && pip install -q -c constraints.txt torch==2.13.0 && pip install -q -c constraints.txt -e ".[dev,box2d]"
+	  && pip install -q -c constraints.txt torch==2.13.0 && pip install -q -c constraints.txt -e ".[dev,box2d]" \
+	  && pip install -q -c constraints.txt --no-deps --target .venv/gym-0.26 gym gym-notices  # SB3 1.x files' test only
 
 test:  ## the tests a newcomer runs (slow and ci tests deselected), two workers side by side
 	$(PY) -m pytest -q -n 2 --dist loadgroup

@@ -29,6 +29,9 @@ import yaml
 from sb3_tedqn import instability
 
 HELDOUT_SEED, N_HELDOUT, N_EPISODES = 12_345, 512, 5
+#: a greedy episode's cap where the env has no time limit of its own (MinAtar's games: one greedy Seaquest episode
+#: of a trained DQN ran 2.66M frames); ``--max-episode-steps`` sets another
+EPISODE_CAP = 10_000
 
 
 class DiagnoseError(ValueError):
@@ -44,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--r-max", type=float, default=None, help="the largest reward of a step (default: observed)")
     parser.add_argument("--threshold", type=float, default=None, help="the score that counts as learned "
                         "(default: the env's reward_threshold)")  # fmt: skip
+    parser.add_argument("--max-episode-steps", type=int, default=None, help="end each greedy episode after this many "
+                        f"steps (default: the env's time limit, or {EPISODE_CAP:,} where it has none)")  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the diagnosis as JSON")
     train = parser.add_argument_group("a setting to check (with --env and no PATH): trained first, as a small grid")
     train.add_argument("--algo", default="dqn", help="the algorithm of this package to train (default dqn)")
@@ -126,6 +131,25 @@ def _describe(observation_space: Any, action_space: Any) -> str:
     return f"observations of shape {getattr(observation_space, 'shape', observation_space)}, {actions}"
 
 
+def _gymnasium_spaces(data: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The saved spaces as gymnasium's: SB3 1.x files pickled ``gym`` spaces, read as such where ``gym`` is
+    installed, and converted as SB3's own ``load`` converts them (through shimmy)."""
+    from gymnasium import spaces
+    from stable_baselines3.common.vec_env.patch_gym import _convert_space
+
+    for key in ("observation_space", "action_space"):
+        if data and data.get(key) is not None and not isinstance(data[key], spaces.Space):
+            try:
+                data[key] = _convert_space(data[key])
+            except (ValueError, ImportError, TypeError, AttributeError) as error:  # not a space SB3 can convert
+                raise _UnreadableSpaces(f"its {key} {data[key]!r} is not a space SB3 converts ({error})") from None
+    return data
+
+
+class _UnreadableSpaces(Exception):
+    """Spaces that were unpickled but are not gymnasium's or convertible gym ones: --env's are used instead."""
+
+
 def _read_data(model_file: Path, env_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
     """(the file's saved data, the ``custom_objects`` needed to load it). A file whose spaces cannot be unpickled
     here (SB3 1.x files pickled them with ``gym``, which gymnasium replaced) gets ``--env``'s spaces instead."""
@@ -135,6 +159,7 @@ def _read_data(model_file: Path, env_id: str) -> tuple[dict[str, Any], dict[str,
     custom: dict[str, Any] = {}
     try:
         data, _, _ = load_from_zip_file(model_file, device="cpu", load_data=True)
+        data = _gymnasium_spaces(data)
     except (zipfile.BadZipFile, ValueError, KeyError, EOFError, OSError) as error:
         raise DiagnoseError(f"{unreadable} ({type(error).__name__}: {error})") from None
     except Exception as error:  # (an object pickled with code this Python cannot import or read)
@@ -226,7 +251,40 @@ def _scores(folder: Path) -> list[float] | None:
         raise DiagnoseError(f"{file}: not a readable evaluations file ({error})") from None
 
 
-def diagnose_model(model_file: Path, env_id: str, r_max: float | None, threshold: float | None) -> dict[str, Any]:
+def episode_limit(env_id: str, given: int | None) -> int | None:
+    """The greedy episodes' cap: ``given``, or none where the env has a time limit (its own), or ``EPISODE_CAP``."""
+    import gymnasium as gym
+
+    if given is not None:
+        if given <= 0:
+            raise DiagnoseError(f"--max-episode-steps must be a positive number of steps, got {given}")
+        return given
+    return None if gym.spec(env_id).max_episode_steps else EPISODE_CAP
+
+
+def _counting_cuts(env: Any, limit: int | None) -> Any:
+    """``env`` with a ``cut`` count: the episodes that ``limit`` (the diagnosis's cap, not the env's own) ended."""
+    import gymnasium as gym
+
+    class Cuts(gym.Wrapper):
+        cut, steps = 0, 0
+
+        def reset(self, **kwargs: Any) -> Any:
+            self.steps = 0
+            return self.env.reset(**kwargs)
+
+        def step(self, action: Any) -> Any:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            self.steps += 1
+            self.cut += bool(limit is not None and truncated and not terminated and self.steps >= limit)
+            return obs, reward, terminated, truncated, info
+
+    return Cuts(env)
+
+
+def diagnose_model(
+    model_file: Path, env_id: str, r_max: float | None, threshold: float | None, max_episode_steps: int | None = None
+) -> dict[str, Any]:
     """One saved run against the guide's rules."""
     import gymnasium as gym
 
@@ -234,12 +292,14 @@ def diagnose_model(model_file: Path, env_id: str, r_max: float | None, threshold
 
     model = load_model(model_file, env_id)
     kind = instability.run_kind(model)
-    env = gym.make(env_id)
+    limit = episode_limit(env_id, max_episode_steps)
+    env = _counting_cuts(gym.make(env_id) if limit is None else gym.make(env_id, max_episode_steps=limit), limit)
     if env.observation_space.shape != model.observation_space.shape:
         raise DiagnoseError(f"{model_file}: its observations {model.observation_space} are not {env_id}'s")
     gamma = float(model.gamma)
     states, seen = heldout_states(env, N_HELDOUT, HELDOUT_SEED)
     heldout = float(max_q(model.policy, states).mean())
+    env.cut = 0  # the greedy episodes' cuts only
     predicted, actual, received = greedy_episodes(model, env, N_EPISODES, HELDOUT_SEED + 1, gamma)
     rewards = np.concatenate([seen, received])
     bound: instability.Bound | None
@@ -247,7 +307,8 @@ def diagnose_model(model_file: Path, env_id: str, r_max: float | None, threshold
         bound = instability.value_bound(r_max, gamma, "--r-max")
     else:
         bound = instability.bound_from_rewards(rewards, gamma)
-    result: dict[str, Any] = {"model": str(model_file), "env": env_id, "gamma": gamma, "heldout_q": heldout}
+    result: dict[str, Any] = {"model": str(model_file), "env": env_id, "gamma": gamma, "heldout_q": heldout,
+                              "episode_limit": limit, "episodes_cut": env.cut}  # fmt: skip
     result["run"] = dataclasses.asdict(kind)
     if bound is not None:
         result.update(bound=bound.value, r_max=bound.r_max, bound_source=bound.source)
@@ -314,6 +375,9 @@ def run_line(run: dict[str, Any]) -> str:
                  f"{max(run['scores']):.1f}): too little learned to show a fall-back")  # fmt: skip
     else:
         score = f"score fell back: {'yes' if run['fell_back'] else 'no'} (threshold {run['threshold']:g})"
+    if run.get("episodes_cut"):
+        score += (f"; {run['episodes_cut']} of {N_EPISODES} greedy episodes cut at {run['episode_limit']:,} steps "
+                  "(--max-episode-steps)")  # fmt: skip
     return f"{name}: {values}; {score}"
 
 
@@ -359,7 +423,7 @@ def diagnose_setting(args: argparse.Namespace) -> list[dict[str, Any]]:
         if status.get("state") != "done":
             raise DiagnoseError(f"seed {status['seed']} did not finish: see {folder / 'train.log'}")
         [model_file] = find_runs(folder / "logs")
-        run = diagnose_model(model_file, args.env, args.r_max, args.threshold)
+        run = diagnose_model(model_file, args.env, args.r_max, args.threshold, args.max_episode_steps)
         heldout = json.loads((folder / "result.json").read_text()).get("q", {}).get("heldout_q", [])
         if run["bound"] is not None and heldout:
             run.update(over_at=sum(q > run["bound"] for q in heldout), evaluations=len(heldout))
@@ -384,9 +448,12 @@ def main(argv: Sequence[str]) -> None:
                 raise DiagnoseError(f"{args.path}: runs of several envs ({', '.join(sorted(set(envs)))}); give one")
             env_id = envs[0]
             check_env_id(env_id)
-            runs = [diagnose_model(model, env_id, args.r_max, args.threshold) for model in models]
+            runs = [diagnose_model(model, env_id, args.r_max, args.threshold, args.max_episode_steps) for model in models]
         report(runs, env_id, args.json)
-    except DiagnoseError as error:
+    except DiagnoseError as error:  # bad input: one line naming it
         _fail(str(error))
-    except Exception as error:  # (no input ends in a traceback: one line, naming what was given)
-        _fail(f"{args.path or args.env}: could not be diagnosed ({type(error).__name__}: {error})")
+    except Exception as error:  # not the input's fault: a bug of this package, said as one, with how to report it
+        print(f"error: {args.path or args.env}: could not be diagnosed: an internal error ({type(error).__name__}: "
+              f"{error}). This is a bug of sb3-tedqn, not a fault of your input: please report it with the command "
+              "you ran and this message.", file=sys.stderr)  # fmt: skip
+        sys.exit(3)

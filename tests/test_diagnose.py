@@ -9,8 +9,11 @@
 """
 
 import json
+import os
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -223,32 +226,92 @@ def test_bad_input_gets_one_line(tmp_path, capsys, sb3_file):
     assert capsys.readouterr().out.splitlines()[-1].startswith("Next: ")
 
 
-def gym_pickled_copy(source: Path, target: Path) -> Path:
-    """``source`` with its spaces pickled as SB3 1.x pickled them, as ``gym.spaces`` objects (the module gymnasium
-    replaced, not installed here), and its schedules as code this Python cannot read: RL Zoo's published DQN files."""
+#: gym 0.26 (the package gymnasium replaced), installed apart by `make install` for the test of SB3 1.x files: not
+#: importable in this environment, where SB3 and gymnasium run as they do for most users
+GYM = ROOT / ".venv" / "gym-0.26"
+
+#: writes a copy of an SB3 file (argv 1) with its spaces pickled as real ``gym.spaces`` objects (argv 2), as SB3 1.x
+#: saved them; then loads it with SB3's own DQN.load (which converts them through shimmy) and prints its spaces
+GYM_COPY = """
+import json, sys, zipfile
+import gym, numpy as np
+from stable_baselines3 import DQN
+from stable_baselines3.common.save_util import data_to_json
+spaces = {"observation_space": gym.spaces.Box(-np.inf, np.inf, (4,), np.float32), "action_space": gym.spaces.Discrete(2)}
+with zipfile.ZipFile(sys.argv[1]) as old, zipfile.ZipFile(sys.argv[2], "w") as new:
+    for item in old.infolist():
+        content = old.read(item.filename)
+        if item.filename == "data":
+            content = json.dumps({**json.loads(content), **json.loads(data_to_json(spaces))}).encode()
+        new.writestr(item, content)
+data = json.loads(zipfile.ZipFile(sys.argv[2]).read("data"))
+print(data["action_space"][":type:"], DQN.load(sys.argv[2], device="cpu").action_space)
+"""
+
+
+def with_gym(*command: str) -> subprocess.CompletedProcess:
+    """``python COMMAND`` where ``gym`` 0.26 is importable, as it is for many RL Zoo users."""
+    assert (GYM / "gym").is_dir(), f"gym 0.26 is not in {GYM}: `make install` puts it there for this test"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(GYM), str(ROOT)]))
+    return subprocess.run([sys.executable, *command], env=env, capture_output=True, text=True, timeout=300)
+
+
+def test_an_sb3_1x_file_with_gym_spaces_where_gym_is_installed(sb3_file, tmp_path, capsys):
+    """RL Zoo's published DQN agents (SB3 1.x) pickled their spaces with `gym`. Where gym is installed they unpickle
+    as gym spaces: diagnosed (SB3 converts them, as its own DQN.load does), with the held-out max Q of the same
+    parameters. Control: the file's spaces are gym's, and SB3's load reads it."""
+    old = tmp_path / "dqn_CartPole-v1.zip"
+    (tmp_path / "make_gym_copy.py").write_text(GYM_COPY)
+    made = with_gym(str(tmp_path / "make_gym_copy.py"), str(sb3_file), str(old))
+    assert made.returncode == 0, made.stderr
+    assert made.stdout.split() == ["<class", "'gym.spaces.discrete.Discrete'>", "Discrete(2)"], made.stdout
+    diagnosed = with_gym("-m", "sb3_tedqn", "diagnose", str(old), "--env", "CartPole-v1", "--json")
+    assert diagnosed.returncode == 0, diagnosed.stderr
+    [run] = json.loads(diagnosed.stdout)["runs"]
+    [same] = diagnose_json([str(sb3_file), "--env", "CartPole-v1"], capsys)["runs"]
+    assert run["heldout_q"] == same["heldout_q"] and run["run"]["algo"] == "sb3_dqn"
+    wrong = with_gym("-m", "sb3_tedqn", "diagnose", str(old), "--env", "Acrobot-v1")  # its spaces are read, not --env's
+    assert wrong.returncode == 2 and "are not --env Acrobot-v1's" in wrong.stderr.strip().splitlines()[-1]
+
+
+def unreadable_copy(source: Path, target: Path, schedules: bool = True) -> Path:
+    """``source`` with its spaces, and its schedules, pickled as objects of a module this Python cannot import, as
+    SB3 1.x files read where ``gym`` is not installed (RL Zoo's published DQN files)."""
     import base64
     import zipfile
 
-    gym_box = base64.b64encode(b"\x80\x02cgym.spaces.box\nBox\nq\x00)\x81q\x01.").decode()
-    gym_discrete = base64.b64encode(b"\x80\x02cgym.spaces.discrete\nDiscrete\nq\x00)\x81q\x01.").decode()
+    def pickled(module: str, name: str) -> dict[str, str]:
+        payload = base64.b64encode(f"\x80\x02c{module}\n{name}\nq\x00)\x81q\x01.".encode("latin-1")).decode()
+        return {":type:": f"<class '{module}.{name}'>", ":serialized:": payload}
+
     with zipfile.ZipFile(source) as old, zipfile.ZipFile(target, "w") as new:
         for item in old.infolist():
             content = old.read(item.filename)
             if item.filename == "data":
                 data = json.loads(content)
-                data["observation_space"] = {":type:": "<class 'gym.spaces.box.Box'>", ":serialized:": gym_box}
-                data["action_space"] = {":type:": "<class 'gym.spaces.discrete.Discrete'>", ":serialized:": gym_discrete}
+                data["observation_space"] = pickled("gym_not_installed.spaces.box", "Box")
+                data["action_space"] = pickled("gym_not_installed.spaces.discrete", "Discrete")
+                if schedules:
+                    for key in ("lr_schedule", "exploration_schedule"):
+                        data[key] = pickled("schedules_not_installed", "Schedule")
                 content = json.dumps(data).encode()
             new.writestr(item, content)
     return target
 
 
-def test_an_sb3_1x_file_pickled_with_gym(sb3_file, tmp_path, capsys):
-    """RL Zoo's published DQN agents (SB3 1.x, spaces pickled with `gym`): diagnosed with --env's spaces, with the
-    held-out max Q of the same parameters; SB3's own load of such a file fails (control: the file is of that kind)."""
-    old = gym_pickled_copy(sb3_file, tmp_path / "dqn_CartPole-v1.zip")
-    with pytest.raises(ModuleNotFoundError, match="gym"):
+def test_an_sb3_1x_file_read_where_gym_is_not_installed(sb3_file, tmp_path, capsys):
+    """Where `gym` is missing, an SB3 1.x file's spaces and schedules cannot be unpickled: diagnosed with --env's
+    spaces and stand-in schedules, with the held-out max Q of the same parameters. Controls: SB3's own load fails
+    on such a file, and --env's spaces alone (without the stand-in schedules) do not read it."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    old = unreadable_copy(sb3_file, tmp_path / "dqn_CartPole-v1.zip")
+    with pytest.raises(ModuleNotFoundError, match="gym_not_installed"):
         SB3DQN.load(old, device="cpu")
+    env = gym.make("CartPole-v1")
+    with pytest.raises(ModuleNotFoundError, match="schedules_not_installed"):
+        load_from_zip_file(old, custom_objects={"observation_space": env.observation_space,
+                                                "action_space": env.action_space})  # fmt: skip
     [run] = diagnose_json([str(old), "--env", "CartPole-v1"], capsys)["runs"]
     [same] = diagnose_json([str(sb3_file), "--env", "CartPole-v1"], capsys)["runs"]
     assert run["heldout_q"] == same["heldout_q"] and run["run"]["algo"] == "sb3_dqn"
@@ -266,7 +329,7 @@ def test_more_bad_input_gets_one_line(sb3_file, tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("not a model")
     fails_with([str(tmp_path / "notes.txt"), "--env", "CartPole-v1"], capsys, "notes.txt", "not a model .zip")
     zipfile.ZipFile(tmp_path / "hollow.zip", "w").close()
-    fails_with([str(tmp_path / "hollow.zip"), "--env", "CartPole-v1"], capsys, "hollow.zip")
+    fails_with([str(tmp_path / "hollow.zip"), "--env", "CartPole-v1"], capsys, "hollow.zip", "(no saved data)")
     fails_with([str(sb3_file), "--env", "Acrobot-v1"], capsys, "are not --env Acrobot-v1's", "shape (4,)")
     fails_with([str(sb3_file), "--env", "Pendulum-v1"], capsys, "discrete actions")
 
@@ -307,3 +370,49 @@ def test_the_advice_fits_the_runs_algorithm(recommended_file, tmp_path, capsys):
     DQN("MlpPolicy", "CartPole-v1", learning_starts=100, seed=0).learn(300).save(plain)
     plain_out = diagnose_json([str(plain), "--env", "CartPole-v1"], capsys)
     assert plain_out["run"] == "DQN" and plain_out["guide_row"] == instability.ADVICE[plain_out["verdict"]].row
+
+
+class Forever(gym.Env):
+    """CartPole-v1's spaces and an episode that never ends (as a MinAtar game's greedy episode may not)."""
+
+    observation_space = gym.make("CartPole-v1").observation_space
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(4, dtype=np.float32), {}
+
+    def step(self, action):
+        return np.zeros(4, dtype=np.float32), 1.0, False, False, {}
+
+
+def test_greedy_episodes_of_an_env_with_no_time_limit_are_cut_and_said_so(sb3_file, capsys):
+    from sb3_tedqn.diagnose import EPISODE_CAP, episode_limit
+
+    gym.register("NeverEnds-v0", entry_point=Forever)  # no max_episode_steps
+    assert episode_limit("NeverEnds-v0", None) == EPISODE_CAP and episode_limit("CartPole-v1", None) is None
+    out = diagnose_json([str(sb3_file), "--env", "NeverEnds-v0", "--max-episode-steps", "300", "--r-max", "1"], capsys)
+    [run] = out["runs"]
+    assert run["episodes_cut"] == 5 and run["episode_limit"] == 300
+    main(["diagnose", str(sb3_file), "--env", "NeverEnds-v0", "--max-episode-steps", "300", "--r-max", "1"])
+    assert "5 of 5 greedy episodes cut at 300 steps (--max-episode-steps)" in capsys.readouterr().out
+    # control: CartPole-v1's episodes end by its own limit or earlier, and none is said to be cut
+    [own] = diagnose_json([str(sb3_file), "--env", "CartPole-v1"], capsys)["runs"]
+    assert own["episodes_cut"] == 0 and own["episode_limit"] is None
+    fails_with([str(sb3_file), "--env", "CartPole-v1", "--max-episode-steps", "0"], capsys, "must be a positive")
+
+
+def test_a_bug_shows_as_a_bug_not_as_bad_input(sb3_file, capsys, monkeypatch):
+    """A fault of the package (here a TypeError inside the diagnosis) is not told as bad input: exit 3, its type and
+    how to report it; control: bad input still gets its one line and exit 2."""
+    import sb3_tedqn.diagnose as diagnose
+
+    def broken(*args, **kwargs):
+        return None["heldout_q"]  # a bug: TypeError
+
+    monkeypatch.setattr(diagnose, "diagnose_model", broken)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["diagnose", str(sb3_file), "--env", "CartPole-v1"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 3 and "internal error (TypeError" in err and "bug of sb3-tedqn" in err
+    fails_with([str(sb3_file), "--env", "NoSuchEnv-v0"], capsys, "no such env")
