@@ -202,6 +202,8 @@ def greedy_episodes(
         while not done:
             observations.append(obs)
             action, _ = model.predict(obs, deterministic=True)
+            if isinstance(action, np.ndarray):  # a plain action (toy-text envs index tables with it); a discrete
+                action = action.reshape(-1)[0].item()  # observation (FrozenLake-v1's) is predicted as a batch of one
             obs, reward, terminated, truncated, _ = env.step(action)
             rewards.append(float(reward))
             done = terminated or truncated

@@ -25,7 +25,7 @@ from collections.abc import Iterable, Sequence
 import yaml
 
 from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file, register, validate_hyperparams
-from sb3_tedqn.zoo.hyperparams import PACKAGE_KEYS, check_env, entry_name, parse_zoo_params, resolve_entry
+from sb3_tedqn.zoo.hyperparams import PACKAGE_KEYS, check_env, entry_name, find_entry, parse_zoo_params, resolve_entry
 
 
 #: What ``--help`` of the zoo's subcommands shows first: this package's own flags and algorithms, then the zoo's help
@@ -77,10 +77,14 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
     check_env(known.env, ZOO_ALGOS[known.algo])
     path = known.conf_file or str(hyperparams_file(known.algo))
     if path.endswith((".yml", ".yaml")):
-        entry = validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting)
+        algo_class, budget = ZOO_ALGOS[known.algo], known.n_timesteps
+        entry = validate_hyperparams(path, algo_class, known.env, known.setting, n_timesteps=budget)
+        _, built = find_entry(path, known.env, known.setting, known.algo, budget)  # no entry of its own: say how
+        if built:
+            print(built)
         overrides = parse_zoo_params(known.hyperparams)
         if overrides:  # rl_zoo3 applies them; check them here first, so that a bad value stops before training
-            validate_hyperparams(path, ZOO_ALGOS[known.algo], known.env, known.setting, overrides=overrides)
+            validate_hyperparams(path, algo_class, known.env, known.setting, overrides=overrides, n_timesteps=budget)
             ours = {key: value for key, value in overrides.items() if key in PACKAGE_KEYS}
             if ours:  # this package's keys (per, dueling, ...) go into the entry, not to rl_zoo3's -params
                 entry = {**entry, **ours}
@@ -88,7 +92,7 @@ def prepare_train_argv(argv: Sequence[str]) -> list[str]:
         resolved = resolve_entry(entry, known.n_timesteps)
         shared_entry = known.env.startswith("MinAtar/")  # the file's `minatar` entry, which rl_zoo3 does not know
         if (
-            known.setting or resolved != entry or shared_entry
+            known.setting or resolved != entry or shared_entry or built
         ):  # rl_zoo3 looks entries up by env id: hand it a file with that one entry
             handle, path = tempfile.mkstemp(prefix=f"{known.algo}-{known.setting or 'entry'}-", suffix=".yml")
             with os.fdopen(handle, "w") as file:

@@ -17,6 +17,7 @@ saved by SB3's own DQN are read as they are. It ends with the guide's advice and
 import argparse
 import dataclasses
 import json
+import shutil
 import sys
 import zipfile
 from collections.abc import Sequence
@@ -55,6 +56,8 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--seeds", type=int, default=3, help="seeds 0 .. N-1 (default 3)")
     train.add_argument("-n", "--n-timesteps", type=int, default=None, help="steps per run (default: the entry's)")
     train.add_argument("--setting", default=None, help="the hyperparameter entry <setting>/<env>")
+    train.add_argument("-conf", "--conf-file", default=None, help="your own hyperparameter file (RL Zoo YAML) "
+                       "holding the env's entry, instead of this package's")  # fmt: skip
     train.add_argument("-params", "--hyperparams", nargs="+", default=(), help="zoo overrides, key:value")
     train.add_argument("--out", default=None, help="the grid's folder (default runs/diagnose/<env>-<algo>)")
     train.add_argument("--workers", type=int, default=2)
@@ -381,8 +384,10 @@ def run_line(run: dict[str, Any]) -> str:
     return f"{name}: {values}; {score}"
 
 
-def report(runs: list[dict[str, Any]], env_id: str, as_json: bool) -> None:
+def report(runs: list[dict[str, Any]], env_id: str, as_json: bool, conf_file: str | None = None) -> None:
     summary = {"env": env_id, "runs": runs, **advice_of(runs, env_id)}
+    if conf_file and summary["next"].startswith(("sb3-tedqn train ", "sb3-tedqn diagnose --env ")):
+        summary["next"] += f" -conf {conf_file}"  # the user's entry, as the diagnosed runs had it
     if as_json:
         print(json.dumps(summary, indent=2))
         return
@@ -398,7 +403,8 @@ def report(runs: list[dict[str, Any]], env_id: str, as_json: bool) -> None:
 
 def diagnose_setting(args: argparse.Namespace) -> list[dict[str, Any]]:
     from sb3_tedqn.compare.grid import GridSpec, run_grid
-    from sb3_tedqn.zoo import ZOO_ALGOS
+    from sb3_tedqn.zoo import ZOO_ALGOS, HyperparameterError, hyperparams_file
+    from sb3_tedqn.zoo.hyperparams import load_entry
 
     if args.algo not in ZOO_ALGOS:
         raise DiagnoseError(f"--algo {args.algo}: not an algorithm of this package ({', '.join(ZOO_ALGOS)})")
@@ -407,12 +413,25 @@ def diagnose_setting(args: argparse.Namespace) -> list[dict[str, Any]]:
     check_env_id(args.env)
     budget = args.n_timesteps or 100_000
     eval_freq = max(500, budget // 20)
+    out = Path(args.out or f"runs/diagnose/{args.env}-{args.algo}")
+    conf_dir = None
+    if args.conf_file:  # the user's file stands for the algorithm's: copied beside the grid, as <algo>.yml
+        if not Path(args.conf_file).is_file():
+            raise DiagnoseError(f"-conf {args.conf_file}: no such file")
+        conf_dir = out / "conf"
+        conf_dir.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(args.conf_file, conf_dir / f"{args.algo}.yml")
+    try:  # the run's own budget: evaluated at least twice, however short (a user's entry may be)
+        entry = load_entry(conf_dir / f"{args.algo}.yml" if conf_dir else hyperparams_file(args.algo), args.env,
+                           args.setting, args.algo, args.n_timesteps)  # fmt: skip
+    except HyperparameterError as error:
+        raise DiagnoseError(str(error)) from None
+    eval_freq = min(eval_freq, max(1, int(float(args.n_timesteps or entry["n_timesteps"])) // 2))
     grid = GridSpec(
         env=args.env, algos=(args.algo,), seeds=tuple(range(args.seeds)), n_timesteps=args.n_timesteps,
-        setting=args.setting, eval_freq=eval_freq, eval_episodes=10, q_eval_freq=eval_freq,
-        params=tuple(args.hyperparams),
+        setting=args.setting, conf_dir=None if conf_dir is None else str(conf_dir), eval_freq=eval_freq,
+        eval_episodes=10, q_eval_freq=eval_freq, params=tuple(args.hyperparams),
     )  # fmt: skip
-    out = Path(args.out or f"runs/diagnose/{args.env}-{args.algo}")
     try:
         statuses = run_grid(grid, out, workers=args.workers)
     except (RuntimeError, ValueError) as error:
@@ -449,7 +468,7 @@ def main(argv: Sequence[str]) -> None:
             env_id = envs[0]
             check_env_id(env_id)
             runs = [diagnose_model(model, env_id, args.r_max, args.threshold, args.max_episode_steps) for model in models]
-        report(runs, env_id, args.json)
+        report(runs, env_id, args.json, args.conf_file)
     except DiagnoseError as error:  # bad input: one line naming it
         _fail(str(error))
     except Exception as error:  # not the input's fault: a bug of this package, said as one, with how to report it

@@ -459,3 +459,78 @@ def test_per_and_dueling_keys_from_params_and_grid_variants(tmp_path):
 def test_per_and_dueling_keys_are_checked(batched, case, message):
     result, _ = batched[case]
     assert result.returncode == 2 and message in result.stderr, result.stderr
+
+
+TAXI = {"n_timesteps": 600, "policy": "MlpPolicy", "learning_rate": 0.001, "learning_starts": 200,
+        "target_update_interval": 100, "exploration_fraction": 0.3}  # fmt: skip
+
+
+def users_file(tmp_path, env="Taxi-v4", entry=TAXI):
+    path = tmp_path / "my.yml"
+    path.write_text(yaml.safe_dump({env: entry}))
+    return path
+
+
+def test_the_recommended_setting_is_built_from_the_users_own_entry(tmp_path):
+    """--setting recommended on an env with no recommended/<env> entry: the env's own entry (the user's file's or the
+    package's) with LayerNorm and, for TEDQN, λ = 0.2, said in one line; control: an existing entry is used as it is."""
+    from sb3_tedqn.zoo.hyperparams import find_entry
+
+    mine = users_file(tmp_path)
+    entry, note = find_entry(mine, "Taxi-v4", RECOMMENDED_SETTING, "tedqn")
+    assert entry == {"n_timesteps": 600, "policy": "MlpPolicy", "learning_rate": 0.001, "learning_starts": 200,
+                     "target_update_interval": 100, "exploration_fraction": 0.3, "layer_norm": True,
+                     "target_decay": 0.2}  # fmt: skip
+    assert note == f"{mine}: no entry 'recommended/Taxi-v4': the recommended setting built from its entry 'Taxi-v4' " \
+                   "with layer_norm: true, target_decay: 0.2"  # fmt: skip
+    assert find_entry(mine, "Taxi-v4", RECOMMENDED_SETTING, "dqn")[0] == {**TAXI, "layer_norm": True}
+    packaged, none = find_entry(hyperparams_file("tedqn"), "CartPole-v1", RECOMMENDED_SETTING, "tedqn")
+    assert none is None and packaged == yaml.safe_load(hyperparams_file("tedqn").read_text())["recommended/CartPole-v1"]
+    with pytest.raises(HyperparameterError, match=r"sb3_dqn.*cannot run the recommended setting"):
+        find_entry(mine, "Taxi-v4", RECOMMENDED_SETTING, "sb3_dqn")
+
+
+def test_an_env_with_no_entry_anywhere_gets_sb3s_defaults_with_a_budget(tmp_path):
+    from sb3_tedqn.zoo.hyperparams import find_entry
+
+    entry, note = find_entry(hyperparams_file("dqn"), "FrozenLake-v1", None, "dqn", n_timesteps=500)
+    assert entry == {"policy": "MlpPolicy", "n_timesteps": 500} and "SB3's DQN defaults" in note
+    entry, _ = find_entry(hyperparams_file("tedqn"), "FrozenLake-v1", RECOMMENDED_SETTING, "tedqn", n_timesteps=500)
+    assert entry == {"policy": "MlpPolicy", "n_timesteps": 500, "layer_norm": True, "target_decay": 0.2}
+    with pytest.raises(HyperparameterError, match=r"no entry 'FrozenLake-v1'.*give -n N .* -conf FILE"):
+        find_entry(hyperparams_file("dqn"), "FrozenLake-v1", None, "dqn")  # no budget: how to give an entry
+
+
+def test_train_the_recommended_setting_on_the_users_env(tmp_path):
+    """`train --setting recommended -conf my.yml` on Taxi-v4 (the user's entry) and on FrozenLake-v1 with -n (no entry
+    anywhere): each trains the model the derived entry describes."""
+    mine = users_file(tmp_path)
+    out = cli("train", "--algo", "tedqn", "--env", "Taxi-v4", "--setting", "recommended", "-conf", str(mine),
+              "--seed", "0", cwd=tmp_path)  # fmt: skip
+    assert "the recommended setting built from its entry 'Taxi-v4' with layer_norm: true, target_decay: 0.2" in out.stdout
+    model = TEDQN.load(tmp_path / "logs" / "tedqn" / "Taxi-v4_1" / "Taxi-v4.zip", device="cpu")
+    assert model.target_decay == 0.2 and model.policy.layer_norm and model.lr_schedule(1.0) == 0.001
+    assert model.num_timesteps == 600 and model.target_update_interval == 100
+    out = cli("train", "--algo", "tedqn", "--env", "FrozenLake-v1", "--setting", "recommended", "-n", "400",
+              "--seed", "0", cwd=tmp_path)  # fmt: skip
+    assert "SB3's DQN defaults" in out.stdout
+    model = TEDQN.load(tmp_path / "logs" / "tedqn" / "FrozenLake-v1_1" / "FrozenLake-v1.zip", device="cpu")
+    assert model.target_decay == 0.2 and model.policy.layer_norm and model.lr_schedule(1.0) == 1e-4  # DQN's default
+    failed = cli("train", "--algo", "tedqn", "--env", "FrozenLake-v1", "--setting", "recommended", cwd=tmp_path,
+                 check=False)  # fmt: skip
+    assert failed.returncode != 0 and "give -n N" in failed.stderr and len(failed.stderr.strip().splitlines()) == 1
+
+
+def test_diagnose_the_users_env_with_their_file_or_sb3s_defaults(tmp_path):
+    mine = users_file(tmp_path, "FrozenLake-v1", {**TAXI, "n_timesteps": 1000})
+    out = cli("diagnose", "--env", "FrozenLake-v1", "--seeds", "1", "-conf", str(mine), "--out", "fl", cwd=tmp_path)
+    assert "Runs of DQN:" in out.stdout and out.stdout.strip().splitlines()[-1].endswith(f"-conf {mine}")
+    hyperparams = yaml.safe_load((tmp_path / "fl" / "runs" / "dqn" / "seed0" / "hyperparams.yml").read_text())
+    assert {k: v for k, v in hyperparams["FrozenLake-v1"].items() if k != "callback"} == {**TAXI, "n_timesteps": 1000}
+    out = cli("diagnose", "--env", "Taxi-v4", "--seeds", "1", "-n", "600", "--out", "taxi", cwd=tmp_path)
+    assert "Runs of DQN:" in out.stdout
+    hyperparams = yaml.safe_load((tmp_path / "taxi" / "runs" / "dqn" / "seed0" / "hyperparams.yml").read_text())
+    assert {k: v for k, v in hyperparams["Taxi-v4"].items() if k != "callback"} == {"policy": "MlpPolicy",
+                                                                                      "n_timesteps": 600}  # fmt: skip
+    failed = cli("diagnose", "--env", "Taxi-v4", "--seeds", "1", cwd=tmp_path, check=False)
+    assert failed.returncode == 2 and "give -n N" in failed.stderr and len(failed.stderr.strip().splitlines()) == 1

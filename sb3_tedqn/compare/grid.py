@@ -113,7 +113,7 @@ def hyperparams_path(grid: GridSpec, algo: str) -> Path:
 def run_entry(grid: GridSpec, label: str, folder: str) -> dict[str, Any]:
     """The hyperparameter entry of one run: the file's entry, the variant's values, the budget, the Q callback."""
     algo, overrides = parse_label(label)
-    entry = {**load_entry(hyperparams_path(grid, algo), grid.env, grid.setting), **overrides}
+    entry = {**load_entry(hyperparams_path(grid, algo), grid.env, grid.setting, algo, grid.n_timesteps), **overrides}
     if grid.n_timesteps is not None:
         entry["n_timesteps"] = int(grid.n_timesteps)
     entry = resolve_entry(entry)  # e.g. exploration_steps -> exploration_fraction of this budget
@@ -368,12 +368,14 @@ def validate_grid(grid: GridSpec) -> None:
     for label in grid.algos:
         algo, variant = parse_label(label)
         path = hyperparams_path(grid, algo)
-        validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting)
+        validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting, n_timesteps=grid.n_timesteps)
         # the entry with the variant's values, then with -params on top (as the run applies them), must be valid too
-        validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting, overrides=variant, source=f"variant {label!r}")
+        validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting, overrides=variant,
+                             source=f"variant {label!r}", n_timesteps=grid.n_timesteps)  # fmt: skip
         if params:
             source = f"compare -params {' '.join(grid.params)}" + (f" with variant {label!r}" if variant else "")
-            validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting, overrides={**variant, **params}, source=source)
+            validate_hyperparams(path, ZOO_ALGOS[algo], grid.env, grid.setting, overrides={**variant, **params},
+                                 source=source, n_timesteps=grid.n_timesteps)  # fmt: skip
 
 
 def check_grid(grid: GridSpec, out: Path) -> None:

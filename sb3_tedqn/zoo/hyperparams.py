@@ -19,6 +19,7 @@ import yaml
 
 from sb3_tedqn.prioritized import PRIORITY_ARGUMENTS
 from sb3_tedqn.tedqn import TEDQN, check_n_targets, check_target_decay, check_target_mix
+from sb3_tedqn.zoo.registry import ZOO_ALGOS
 
 # Keys rl_zoo3 handles itself (exp_manager._preprocess_hyperparams and its helpers)
 ZOO_KEYS = frozenset(
@@ -97,21 +98,67 @@ def check_env(env_id: str, algo_class: type[Any], argument: str = "--env") -> No
         )
 
 
-def load_entry(path: Path | str, env_id: str, setting: str | None = None) -> dict[str, Any]:
-    """The entry of ``env_id`` (or ``<setting>/<env_id>``); an Atari game without its own entry gets ``atari``, and a
-    MinAtar game ``minatar`` (or ``<setting>/minatar``)."""
-    with open(path) as file:
-        entries = yaml.safe_load(file) or {}
+def load_entry(
+    path: Path | str, env_id: str, setting: str | None = None, algo: str | None = None, n_timesteps: int | None = None
+) -> dict[str, Any]:
+    """The entry of ``env_id`` (or ``<setting>/<env_id>``), as :func:`find_entry` finds or builds it."""
+    return find_entry(path, env_id, setting, algo, n_timesteps)[0]
+
+
+def _entry_key(entries: dict[str, Any], env_id: str, setting: str | None) -> str:
+    """The name of the entry that holds ``env_id``'s values: its own, or an Atari game's ``atari``, or a MinAtar
+    game's ``minatar`` (``<setting>/minatar``)."""
     name = entry_name(env_id, setting)
     if name not in entries:
         if setting is None and "atari" in entries and is_atari(env_id):
-            name = "atari"  # as rl_zoo3 does
-        elif env_id.startswith("MinAtar/") and entry_name("minatar", setting) in entries:
-            name = entry_name("minatar", setting)  # every MinAtar game shares the MinAtar baseline's values
-    if name not in entries:
-        available = ", ".join(sorted(entries))
-        raise HyperparameterError(f"{path}: no entry {name!r} (entries: {available})")
-    return dict(entries[name])
+            return "atari"  # as rl_zoo3 does
+        if env_id.startswith("MinAtar/") and entry_name("minatar", setting) in entries:
+            return entry_name("minatar", setting)  # every MinAtar game shares the MinAtar baseline's values
+    return name
+
+
+def recommended_keys(algo: str) -> dict[str, Any]:
+    """What the recommended setting adds to an algorithm's entry: LayerNorm, and recency weights λ = 0.2 for TEDQN."""
+    return {"layer_norm": True, **({"target_decay": 0.2} if algo == "tedqn" else {})}
+
+
+def find_entry(
+    path: Path | str, env_id: str, setting: str | None = None, algo: str | None = None, n_timesteps: int | None = None
+) -> tuple[dict[str, Any], str | None]:
+    """
+    (the entry, a line saying how it was built where the file has none of its own, or None). ``--setting
+    recommended`` with no ``recommended/<env_id>`` entry is built from the env's own entry with
+    :func:`recommended_keys` (``algo``: the file's algorithm, by default its name, ``tedqn.yml`` -> tedqn). An env
+    with no entry at all gets SB3's DQN defaults, as ``DQN("MlpPolicy", env)`` has them, where ``n_timesteps`` gives
+    the budget; without one, the error says how to give an entry.
+    """
+    with open(path) as file:
+        entries = yaml.safe_load(file) or {}
+    name = _entry_key(entries, env_id, setting)
+    if name in entries:
+        return dict(entries[name]), None
+    algo = algo or Path(path).stem
+    if setting == RECOMMENDED_SETTING and algo == "sb3_dqn":
+        raise HyperparameterError(
+            f"{path}: no entry {name!r}: SB3's own DQN (sb3_dqn) has no LayerNorm, so it cannot run the recommended "
+            "setting; use --algo tedqn (or --algo dqn for DQN + LayerNorm)"
+        )
+    added = recommended_keys(algo) if setting == RECOMMENDED_SETTING else {}
+    shown = ", ".join(f"{key}: {str(value).lower() if isinstance(value, bool) else value}" for key, value in added.items())
+    if setting == RECOMMENDED_SETTING and _entry_key(entries, env_id, None) in entries:
+        base = _entry_key(entries, env_id, None)
+        note = f"{path}: no entry {name!r}: the recommended setting built from its entry {base!r} with {shown}"
+        return {**entries[base], **added}, note
+    if setting in (None, RECOMMENDED_SETTING) and n_timesteps is not None and n_timesteps > 0:
+        note = (f"{path}: no entry for {env_id}: SB3's DQN defaults, as DQN(\"MlpPolicy\", env) has them, for "
+                f"{n_timesteps} steps" + (f", with {shown} (the recommended setting)" if added else ""))  # fmt: skip
+        return {"policy": "MlpPolicy", "n_timesteps": int(n_timesteps), **added}, note
+    available = ", ".join(sorted(entries))
+    how = ""
+    if setting in (None, RECOMMENDED_SETTING):
+        how = (f"; give -n N to train SB3's DQN defaults for N steps, or your own entry: a YAML file holding "
+               f"'{env_id}:' with its hyperparameters, passed with -conf FILE")  # fmt: skip
+    raise HyperparameterError(f"{path}: no entry {name!r} (entries: {available}){how}")
 
 
 def parse_zoo_params(items: Sequence[str], source: str = "-params") -> dict[str, Any]:
@@ -187,6 +234,11 @@ def _is_number(value: Any) -> bool:
     )
 
 
+def _algo_name(algo_class: type[Any]) -> str | None:
+    """The name this package runs ``algo_class`` by (tedqn, dqn, ..., sb3_dqn), or None."""
+    return next((name for name, known in ZOO_ALGOS.items() if known is algo_class), None)
+
+
 def validate_hyperparams(
     path: Path | str,
     algo_class: type[Any],
@@ -194,6 +246,7 @@ def validate_hyperparams(
     setting: str | None = None,
     overrides: dict[str, Any] | None = None,
     source: str = "-params",
+    n_timesteps: int | None = None,
 ) -> dict[str, Any]:
     """
     Check one entry before anything trains: every key is a zoo key or an argument of ``algo_class``, and the
@@ -201,7 +254,7 @@ def validate_hyperparams(
     line: ``-params``, or a variant ``algo@key=value``, named by ``source`` in errors) are checked on top of the
     entry. Returns the entry with the overrides.
     """
-    file_entry = load_entry(path, env_id, setting)
+    file_entry = load_entry(path, env_id, setting, algo=_algo_name(algo_class), n_timesteps=n_timesteps)
     overrides = overrides or {}
     entry = {**file_entry, **overrides}
     file_where = f"{path}, entry {entry_name(env_id, setting)!r}"
