@@ -680,13 +680,21 @@ def test_the_aggregate_over_tasks_is_the_mean_of_each_tasks_probability(tmp_path
         return [float(np.mean(json.loads((grid / "runs" / label / f"seed{s}" / "result.json").read_text())
                               ["episode_returns"][-1])) for s in seeds]  # fmt: skip
 
-    shares = []
-    for grid in grids:
-        xs, ys = finals(grid, a), finals(grid, b)
-        shares.append(np.mean([1.0 if x > y else 0.5 if x == y else 0.0 for x in xs for y in ys]))
+    def areas(grid: Path, label: str) -> list[float]:  # the mean of the evaluations (equally spaced from 0)
+        seeds = json.loads((grid / "grid.json").read_text())["seeds"]
+        return [float(np.mean([np.mean(e) for e in json.loads((grid / "runs" / label / f"seed{s}" / "result.json")
+                               .read_text())["episode_returns"]])) for s in seeds]  # fmt: skip
+
+    def share(xs: list[float], ys: list[float]) -> float:
+        return float(np.mean([1.0 if x > y else 0.5 if x == y else 0.0 for x in xs for y in ys]))
+
+    shares = [share(finals(grid, a), finals(grid, b)) for grid in grids]
+    area_shares = [share(areas(grid, a), areas(grid, b)) for grid in grids]
     result = make_aggregate(grids, [(a, b)], tmp_path, reps=200)
     [row] = result["pairs"]
     assert row["point"] == pytest.approx(np.mean(shares))
+    assert row["area_point"] == pytest.approx(np.mean(area_shares)) and row["area_point"] != pytest.approx(row["point"])
+    assert row["area_ci95"][0] <= row["area_point"] <= row["area_ci95"][1]
     assert row["ci95"][0] <= row["point"] <= row["ci95"][1] and row["seeds"] == 10
     assert (tmp_path / "aggregate.md").read_text().count(f"| {a} | {b} |") == 1
     assert (tmp_path / "learning_curves.png").stat().st_size > 20_000  # a panel a task: curves, held-out max Q
@@ -859,3 +867,21 @@ def test_a_grid_with_no_threshold_says_so_instead_of_no_seed_reached(tmp_path):
     assert "reward threshold 9.0" in text and "| 1/2 |" in text
     row = json.loads((tmp_path / "report.json").read_text())["table"]["dqn"]
     assert _first(_first_step(row)) == "1,000 (1/2)"
+
+
+@pytest.mark.parametrize("n_tasks", [10, 20, 40])
+def test_the_summary_figures_rows_line_up_a_task_a_block(n_tasks, tmp_path):
+    """Each task gets a block of rows, one per pair, on the y axis the three panels share; its arms' marks in the
+    other panels lie inside its own block, in order. Control: the old layout's row per task (task i at y = i) puts
+    a later task's marks inside an earlier task's block."""
+    from sb3_tedqn.compare.summary import _blocks, _spread
+
+    tasks = [{"poi": {"dqn": {}, "dqn@layer_norm=true": {}} if i % 3 else {"dqn": {}}} for i in range(n_tasks)]
+    blocks = _blocks(tasks)
+    starts = list(np.cumsum([0] + [len(task["poi"]) for task in tasks])[:-1])
+    assert [start for start, _ in blocks] == starts and [rows for _, rows in blocks] == [len(t["poi"]) for t in tasks]
+    for start, rows in blocks:
+        marks = _spread(start, rows, 3)
+        assert all(start - 0.5 < y < start + rows - 0.5 for y in marks) and marks == sorted(marks)
+    old = [i for i in range(n_tasks)]  # the old layout: task i's marks around y = i
+    assert any(not (start - 0.5 < y < start + rows - 0.5) for y, (start, rows) in zip(old, blocks))

@@ -152,7 +152,79 @@ def render_summary(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _blocks(tasks: list[dict[str, Any]]) -> list[tuple[int, int]]:
+    """Each task's rows on the figure's shared y axis: (first row, number of rows), a row per pair of the task."""
+    blocks, start = [], 0
+    for task in tasks:
+        rows = max(1, len(task["poi"]))
+        blocks.append((start, rows))
+        start += rows
+    return blocks
+
+
+def _spread(start: int, rows: int, count: int) -> list[float]:
+    """``count`` marks spread over a task's block of ``rows`` rows (the middle 80% of it), top to bottom."""
+    center, band = start + (rows - 1) / 2, 0.8 * rows if rows > 1 else 0.6
+    step = band / max(count, 1)
+    return [center - band / 2 + step * (k + 0.5) for k in range(count)]
+
+
+def _draw_pairs(ax: Any, tasks: list[dict[str, Any]], blocks: list[tuple[int, int]], colors: dict[str, str], c: str,
+                shown_as: dict[str, str]) -> list[str]:  # fmt: skip
+    """P(candidate > baseline) per pair, a row each (the final score's bar above the area's); the rows' labels."""
+    labels = []
+    for task, (start, _) in zip(tasks, blocks, strict=True):
+        for y, (baseline, poi) in enumerate(task["poi"].items(), start=start):
+            area = task.get("poi_area", {}).get(baseline)
+            for estimate, offset, style in ((poi, -0.15 if area else 0.0, "-"), (area, 0.15, ":")):
+                if estimate is None:
+                    continue
+                low, high = estimate["ci95"]
+                alpha = 0.6 if style == "-" else 0.35
+                ax.plot([low, high], [y + offset, y + offset], color=colors[baseline], linewidth=5,
+                        alpha=alpha, linestyle=style, solid_capstyle="butt")  # fmt: skip
+                if high == low:  # an interval of one point (every pair of seeds one way) would draw nothing: a dot
+                    ax.plot([low], [y + offset], "o", color=colors[baseline], markersize=7, alpha=alpha)
+                ax.plot([estimate["point"]], [y + offset], "k|", markersize=10)
+            seeds = f"{task['seeds'][c]}/{task['seeds'][baseline]} seeds"
+            labels.append(f"{task['label']} vs {shown_as.get(baseline, baseline)} ({seeds})")
+    return labels
+
+
+def _draw_iqm(ax: Any, tasks: list[dict[str, Any]], blocks: list[tuple[int, int]], colors: dict[str, str], c: str) -> None:
+    """Each arm's IQM final score with its interval, spread over its task's block."""
+    for task, (start, rows) in zip(tasks, blocks, strict=True):  # IQM, scaled per task to [0, 1] by its own range
+        names = list(task["iqm"])
+        points = [task["iqm"][n]["point"] for n in names]
+        low, high = min(min(task["iqm"][n]["ci95"]) for n in names), max(max(task["iqm"][n]["ci95"]) for n in names)
+        span = (high - low) or 1.0
+        for yy, name, point in zip(_spread(start, rows, len(names)), names, points, strict=True):
+            a, b = task["iqm"][name]["ci95"]
+            color = "black" if name == c else colors.get(name, "grey")
+            ax.plot([(a - low) / span, (b - low) / span], [yy, yy], color=color, linewidth=4, alpha=0.6)
+            ax.plot([(point - low) / span], [yy], "|", color=color, markersize=10)
+
+
+def _draw_first_steps(ax: Any, tasks: list[dict[str, Any]], blocks: list[tuple[int, int]], colors: dict[str, str],
+                      c: str) -> None:  # fmt: skip
+    """Each arm's median first step at the threshold, as a share of the budget (a cross: no seed reached it)."""
+    for task, (start, rows) in zip(tasks, blocks, strict=True):  # the first step at the threshold, a share of the budget
+        names = list(task.get("first_step", {}))
+        for yy, name in zip(_spread(start, rows, len(names)), names, strict=True):
+            step = task["first_step"][name]
+            if step is None or step.get("no_threshold"):  # nothing to reach: no mark (not a failure to learn)
+                continue
+            color = "black" if name == c else colors.get(name, "grey")
+            if step["median"] is None:  # no seed reached the threshold: a cross past the budget
+                ax.plot([1.08], [yy], "x", color=color, markersize=6)
+            else:
+                ax.plot([step["median"] / step["budget"]], [yy], "o", color=color, markersize=5)
+
+
 def plot_summary(summary: dict[str, Any], path: Path) -> None:
+    """Three panels on one y axis, a block of rows a task (a row per pair), so that a task's rows line up across
+    them at any number of tasks: P(candidate > baseline) per pair; each arm's IQM final score, scaled per task;
+    each arm's first step at the threshold."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -160,71 +232,36 @@ def plot_summary(summary: dict[str, Any], path: Path) -> None:
 
     tasks = summary["tasks"]
     c, shown_as = _names(summary)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 0.9 + 0.55 * sum(len(t["poi"]) for t in tasks)),
+    blocks = _blocks(tasks)
+    n_rows = sum(rows for _, rows in blocks)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 1.6 + 0.42 * n_rows), sharey=True,
                              gridspec_kw={"width_ratios": [3, 2, 1.4]}, layout="constrained")  # fmt: skip
     colors = {"dqn": "tab:blue", "ddqn": "tab:orange", "dsn": "tab:green", "adqn": "tab:purple"}
     spare = iter(["tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:grey"])
     for baseline in dict.fromkeys(b for task in tasks for b in task["poi"]):  # other labels: the next free colours
         if baseline not in colors:
             colors[baseline] = next(spare, "grey")
-    labels, y = [], 0
-    for task in tasks:
-        for baseline, poi in task["poi"].items():
-            area = task.get("poi_area", {}).get(baseline)
-            for estimate, offset, style in ((poi, -0.15 if area else 0.0, "-"), (area, 0.15, ":")):
-                if estimate is None:
-                    continue
-                low, high = estimate["ci95"]
-                alpha = 0.6 if style == "-" else 0.35
-                axes[0].plot([low, high], [y + offset, y + offset], color=colors[baseline], linewidth=5,
-                             alpha=alpha, linestyle=style, solid_capstyle="butt")  # fmt: skip
-                if high == low:  # an interval of one point (every pair of seeds one way) would draw nothing: a dot
-                    axes[0].plot([low], [y + offset], "o", color=colors[baseline], markersize=7, alpha=alpha)
-                axes[0].plot([estimate["point"]], [y + offset], "k|", markersize=10)
-            seeds = f"{task['seeds'][c]}/{task['seeds'][baseline]} seeds"
-            labels.append(f"{task['label']} vs {shown_as.get(baseline, baseline)} ({seeds})")
-            y += 1
+    labels = _draw_pairs(axes[0], tasks, blocks, colors, c, shown_as)
     axes[0].axvline(0.5, color="grey", linestyle="--")
     axes[0].set(
         xlim=(-0.02, 1.02),  # room for the dot or tick of an interval at 0 or 1
-        yticks=range(len(labels)),
+        yticks=range(n_rows),
         yticklabels=labels,
+        ylim=(n_rows - 0.5, -0.5),  # the first task on top
         xlabel=f"P({shown_as.get(c, c)} > baseline), 95% CI\n(upper bar: final score; lower, dotted: area)",
     )
-    axes[0].invert_yaxis()
-    for row, task in enumerate(tasks):  # IQM, scaled per task to [0, 1] by the task's own range of points
-        names = list(task["iqm"])
-        points = [task["iqm"][n]["point"] for n in names]
-        low, high = min(min(task["iqm"][n]["ci95"]) for n in names), max(max(task["iqm"][n]["ci95"]) for n in names)
-        span = (high - low) or 1.0
-        for offset, name in enumerate(names):
-            a, b = task["iqm"][name]["ci95"]
-            yy = row + (offset - (len(names) - 1) / 2) * 0.15
-            color = "black" if name == c else colors.get(name, "grey")
-            axes[1].plot([(a - low) / span, (b - low) / span], [yy, yy], color=color, linewidth=4, alpha=0.6)
-            axes[1].plot([(points[offset] - low) / span], [yy], "|", color=color, markersize=10)
-    axes[1].set(yticks=range(len(tasks)), yticklabels=[t["label"] for t in tasks],
-                xlabel="IQM final score, 95% CI\n(scaled per task)")  # fmt: skip
-    axes[1].invert_yaxis()
+    _draw_iqm(axes[1], tasks, blocks, colors, c)
+    axes[1].set(xlabel="IQM final score, 95% CI\n(scaled per task)")
     shown = dict.fromkeys(b for task in tasks for b in task["poi"])
     handles = [plt.Line2D([], [], color="black", linewidth=4, label=shown_as.get(c, c))]
     handles += [plt.Line2D([], [], color=colors[b], linewidth=4, label=shown_as.get(b, b)) for b in shown]
     axes[1].legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, fontsize=8)  # above, clear of rows
-    for row, task in enumerate(tasks):  # the first step at the threshold, as a share of the budget
-        names = list(task.get("first_step", {}))
-        for offset, name in enumerate(names):
-            step = task["first_step"][name]
-            if step is None or step.get("no_threshold"):  # nothing to reach: no mark (not a failure to learn)
-                continue
-            yy = row + (offset - (len(names) - 1) / 2) * 0.15
-            color = "black" if name == c else colors.get(name, "grey")
-            if step["median"] is None:  # no seed reached the threshold: a cross past the budget
-                axes[2].plot([1.08], [yy], "x", color=color, markersize=6)
-            else:
-                axes[2].plot([step["median"] / step["budget"]], [yy], "o", color=color, markersize=5)
-    axes[2].set(xlim=(0, 1.12), yticks=range(len(tasks)), yticklabels=[],
-                xlabel="first step at the\nthreshold (median,\nshare of the budget;\nx: no seed reached it)")  # fmt: skip
-    axes[2].invert_yaxis()
+    _draw_first_steps(axes[2], tasks, blocks, colors, c)
+    axes[2].set(xlim=(0, 1.12), xlabel="first step at the\nthreshold (median,\nshare of the budget;\nx: no seed reached it)")
+    for ax in axes:  # a line between tasks, across the three panels
+        for start, _ in blocks[1:]:
+            ax.axhline(start - 0.5, color="grey", linewidth=0.6, alpha=0.5)
+        ax.tick_params(axis="y", length=0)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
