@@ -883,5 +883,5 @@ def test_the_summary_figures_rows_line_up_a_task_a_block(n_tasks, tmp_path):
     for start, rows in blocks:
         marks = _spread(start, rows, 3)
         assert all(start - 0.5 < y < start + rows - 0.5 for y in marks) and marks == sorted(marks)
-    old = [i for i in range(n_tasks)]  # the old layout: task i's marks around y = i
-    assert any(not (start - 0.5 < y < start + rows - 0.5) for y, (start, rows) in zip(old, blocks))
+    old = list(range(n_tasks))  # the old layout: task i's marks around y = i
+    assert any(not (start - 0.5 < y < start + rows - 0.5) for y, (start, rows) in zip(old, blocks, strict=True))
