@@ -1,15 +1,16 @@
 """
-The code that ships trains as the code of the committed grids whose runs later studies reuse.
+The code that ships trains as the code of the committed grids that studies reuse or that span code changes.
 
-Two sets of grids are reused: the MinAtar study's five games (``docs/results/MinAtar-<Game>-v1``), whose seeds
-0–4 are the entry's cells of the off-tune study's MinAtar grids, and the adopt-blind confirmation's four grids
-(``docs/results/<task>-adopt-confirm``), whose seeds 30–34 are its low-dimensional entry cells. Each set ran from
-one commit, recorded in its grids' ``grid.json``. A whole cell takes minutes to half an hour, so what is rerun here
-is a short cell of a grid: its own settings (entry, evaluation episodes aside, the Q diagnostic), its arms, one of
-its seeds, a short budget. Its ``result.json`` (every evaluation, every episode end, every Q diagnostic) must
-equal, bit for bit, the same short cell run from the grids' commit, committed under ``reproductions/<machine>/short/``
-beside the grid. A change to the training path that alters any number (the lean forward passes, the optimizer
-step, the ensemble's target, LayerNorm, the diagnostic) fails here; the grids then need rerunning.
+Three sets of grids, each run from one commit (recorded in its grids' ``grid.json``): the MinAtar study's five games
+(``docs/results/MinAtar-<Game>-v1``) and the adopt-blind confirmation's four grids (``docs/results/<task>-adopt-
+confirm``), whose seeds 0–4 and 30–34 are the off-tune study's entry cells; and the off-tune study's own grids
+(``docs/results/<task>-off-tune``), whose new runs ran from the commit of their page. A whole cell takes minutes to
+half an hour, so what is rerun here is a short cell of a grid: its own settings (entry, evaluation episodes
+aside, the Q diagnostic), its arms, one of its seeds, a short budget. Its ``result.json`` (every evaluation, every
+episode end, every Q diagnostic) must equal, bit for bit, the same short cell run from the grids' commit,
+committed under ``reproductions/<machine>/short/`` beside the grid. A change to the training path that alters any
+number (the lean forward passes, the optimizer step, the ensemble's target, LayerNorm, the diagnostic) fails
+here; the grids then need rerunning.
 
 As for the CartPole-v1 reproduction (``test_reproduce_grid``), bit-identity holds only on the kind of processor
 that recorded it. On a kind with no recording the rerun passes if it equals a recorded kind's; otherwise the test
@@ -19,6 +20,7 @@ worktree of that commit (``record`` refuses other code), from this checkout's ro
 
     <worktree>/.venv/bin/python tests/test_reproduce_cells.py --record minatar
     <worktree>/.venv/bin/python tests/test_reproduce_cells.py --record adopt-confirm
+    <worktree>/.venv/bin/python tests/test_reproduce_cells.py --record off-tune
 """
 
 import json
@@ -69,12 +71,20 @@ FAMILIES = {
         f"{task}-adopt-confirm" for task in ("CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3")
     ),
 }
+#: the grids whose runs were reused in a family's grids: their commits are not the family's own
+REUSED = {"off-tune": ("minatar", "adopt-confirm")}
+FAMILIES["off-tune"] = tuple(f"{task}-off-tune" for task in ("CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3",
+                                                              "MinAtar-Breakout-v1", "MinAtar-Asterix-v1"))  # fmt: skip
 SHORTS = (
     Short("MinAtar-Breakout-v1", ("dqn", RECOMMENDED), 0, 10_000, "minatar"),  # 1,250 gradient steps
     Short("CartPole-v1-adopt-confirm", ARMS, 30, 3_000, "adopt-confirm"),
     Short("MountainCar-v0-adopt-confirm", ARMS, 30, 3_000, "adopt-confirm"),
     Short("Acrobot-v1-adopt-confirm", ARMS, 30, 2_000, "adopt-confirm"),
     Short("LunarLander-v3-adopt-confirm", ARMS, 30, 2_000, "adopt-confirm"),
+    # the off-tune study's new runs (its entry cells are the adopt-confirm and MinAtar grids' own)
+    Short(
+        "CartPole-v1-off-tune", ("dqn@learning_rate=0.0092", f"{RECOMMENDED},target_update_interval=10"), 30, 3_000, "off-tune"
+    ),
 )
 
 
@@ -84,9 +94,11 @@ def folder_name(record: dict) -> str:
 
 
 def family_commit(family: str) -> str:
-    """The commit every grid of a family ran from (one, recorded in each grid.json)."""
-    commits = {code["commit"] for grid in FAMILIES[family]
-               for code in json.loads((RESULTS / grid / "grid.json").read_text())["code"]}  # fmt: skip
+    """The commit every grid of a family ran from (one, recorded in each grid.json that is committed), less the
+    commits of the grids whose runs it reused."""
+    commits = {code["commit"] for grid in FAMILIES[family] if (RESULTS / grid / "grid.json").exists()
+               for code in json.loads((RESULTS / grid / "grid.json").read_text()).get("code", [])}  # fmt: skip
+    commits -= {family_commit(reused) for reused in REUSED.get(family, ())}
     assert len(commits) == 1, (family, commits)
     return commits.pop()
 

@@ -216,9 +216,10 @@ def plot(report: dict[str, Any], names: dict[str, str], path: Path) -> None:
         ax.set_xlabel(f"{key}, multiple of the entry's")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("IQM final score (95% CI)")
-    axes[0][0].legend(fontsize=8)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9, frameon=False)  # clear of the lines
     fig.suptitle(report["env"])
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
