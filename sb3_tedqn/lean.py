@@ -73,6 +73,7 @@ class _Plan(NamedTuple):
     head: nn.Sequential
     layers: tuple[nn.Module, ...]
     conv: tuple[nn.Conv2d, nn.ReLU] | None  # MinAtarCNN's convolution and its activation; None for FlattenExtractor
+    container: nn.Module | None  # the Sequential that holds them (MinAtarCNN's ``conv``); None for FlattenExtractor
 
 
 def _conv_layers(extractor: nn.Module) -> tuple[nn.Conv2d, nn.ReLU, nn.Flatten] | None:
@@ -98,24 +99,29 @@ def _mlp_plan(network: nn.Module) -> _Plan | None:
     if type(head) is not nn.Sequential or not all(type(layer) in _LAYERS for layer in head):
         return None
     conv: tuple[nn.Conv2d, nn.ReLU] | None = None
+    container: nn.Module | None = None
     if type(extractor) is FlattenExtractor and not is_image_space(space):
         flatten = extractor.flatten
     elif (conv_layers := _conv_layers(extractor)) is not None and not (network.normalize_images and is_image_space(space)):
         conv2d, relu, flatten = conv_layers
-        conv = (conv2d, relu)
+        conv, container = (conv2d, relu), extractor.conv
     else:
         return None
     if type(flatten) is not nn.Flatten:
         return None
-    return _Plan(network, extractor, flatten, head, tuple(head), conv)
+    return _Plan(network, extractor, flatten, head, tuple(head), conv, container)
 
 
 def _plan_holds(plan: _Plan) -> bool:
     """Whether the network still is the plan's modules, with no hook on any of them nor a global one."""
     network = plan.network
     conv = plan.conv or ()
-    modules = (network, plan.extractor, plan.flatten, plan.head, *plan.layers, *conv)
-    if conv and tuple(plan.extractor.conv._modules.values()) != (*conv, plan.flatten):  # type: ignore[union-attr]
+    containers = () if plan.container is None else (plan.container,)
+    modules = (network, plan.extractor, plan.flatten, plan.head, *plan.layers, *conv, *containers)
+    if conv and (
+        plan.extractor.conv is not plan.container  # replaced, even by a Sequential of the same modules
+        or tuple(plan.container._modules.values()) != (*conv, plan.flatten)  # type: ignore[union-attr]
+    ):
         return False
     return not (
         th.compiler.is_compiling()
@@ -230,11 +236,19 @@ def one_device_and_dtype(parameters: Sequence[th.Tensor]) -> bool:
     return all(not p.is_sparse and p.device == device and p.dtype == dtype for p in parameters)
 
 
+def forward_taken(network: nn.Module) -> bool:
+    """Whether :func:`forward` computes ``network`` itself now: the plan it runs (the one it cached, or the one it
+    would make) exists and holds (no hook, no module replaced)."""
+    plan = network.__dict__.get("_lean_plan", False)
+    plan = _mlp_plan(network) if plan is False else plan
+    return plan is not None and _plan_holds(plan)
+
+
 def lean_paths(model: Any) -> dict[str, bool]:
-    """Which lean pieces ``model`` (an sb3_tedqn algorithm) takes: ``forward``, ``modes``, ``clip``, ``optimizer``
-    (the foreach step of Adam or RMSprop)."""
+    """Which lean pieces ``model`` (an sb3_tedqn algorithm) takes: ``forward`` (the plan that runs, holding),
+    ``modes``, ``clip``, ``optimizer`` (the foreach step of Adam or RMSprop)."""
     return {
-        "forward": _mlp_plan(model.q_net) is not None,
+        "forward": forward_taken(model.q_net),
         "modes": model.policy._flat_modes is not None,
         "clip": model._clip_parameters is not None,
         "optimizer": lean_optimizer(model.policy.optimizer),

@@ -389,3 +389,23 @@ def test_a_changed_minatar_cnn_takes_its_own_forward():
     other = TEDQN("CnnPolicy", minatar_env(), n_targets=1, buffer_size=100, policy_kwargs=minatar_policy_kwargs(), seed=0)
     other.q_net.features_extractor.conv[0].padding_mode = "reflect"
     assert not lean_paths(other)["forward"]
+
+
+def test_a_hook_on_minatar_cnns_conv_sequential_or_a_new_one_takes_the_module_call():
+    """The Sequential that holds MinAtarCNN's convolution is part of the plan: a forward hook on it (here one that
+    zeroes its output), or the Sequential replaced by another of the same modules carrying one, makes the lean pass
+    give way to the module call; lean_paths says which runs. Control: the hook changes the network's output."""
+    model = TEDQN("CnnPolicy", minatar_env(), n_targets=1, buffer_size=100, policy_kwargs=minatar_policy_kwargs(), seed=0)
+    obs = th.rand(4, 10, 10, 4) > 0.5
+    plain = lean.forward(model.q_net, obs)  # the plan is made
+    assert lean_paths(model)["forward"]
+    extractor = model.q_net.features_extractor
+    handle = extractor.conv.register_forward_hook(lambda module, args, out: th.zeros_like(out))
+    assert not th.equal(model.q_net(obs), plain)  # control: the hook matters
+    assert th.equal(lean.forward(model.q_net, obs), model.q_net(obs)) and not lean_paths(model)["forward"]
+    handle.remove()
+    assert th.equal(lean.forward(model.q_net, obs), plain) and lean_paths(model)["forward"]
+    extractor.conv = nn.Sequential(*extractor.conv)  # the same three modules in a new container
+    assert not lean_paths(model)["forward"]
+    extractor.conv.register_forward_hook(lambda module, args, out: th.zeros_like(out))
+    assert th.equal(lean.forward(model.q_net, obs), model.q_net(obs))
