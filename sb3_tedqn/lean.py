@@ -104,7 +104,7 @@ def _mlp_plan(network: nn.Module) -> _Plan | None:
         flatten = extractor.flatten
     elif (conv_layers := _conv_layers(extractor)) is not None and not (network.normalize_images and is_image_space(space)):
         conv2d, relu, flatten = conv_layers
-        conv, container = (conv2d, relu), extractor.conv
+        conv, container = (conv2d, relu), extractor.conv  # type: ignore[assignment]
     else:
         return None
     if type(flatten) is not nn.Flatten:
