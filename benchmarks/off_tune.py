@@ -7,6 +7,7 @@ multipliers below), one ``sb3-tedqn compare`` grid a task.
     python -m benchmarks.off_tune --out runs/off-tune        # run them in turn (resumable: rerun to go on)
     python -m benchmarks.off_tune --out runs/off-tune --tasks CartPole-v1
     python -m benchmarks.off_tune --out runs/off-tune --export docs/results   # the settled runs' files, to commit
+    python -m benchmarks.off_tune --out runs/off-tune --restore docs/results  # a new machine: go on from them
 
 The entry's own cells are the committed grids' runs of the same seeds (a test shows that the code reproduces
 them): they are copied into each grid's folder before its first run, so that ``compare`` counts them as done.
@@ -102,23 +103,37 @@ def seed_entry_cells(task: Task, out: Path) -> int:
     return copied
 
 
-def export(task: Task, out: Path, to: Path) -> int:
-    """Copy a grid's committable files (``grid.json``, each settled run's ``result.json`` and ``status.json``) to
-    ``to/<grid>``; returns the number of runs copied. Runs still going are left out."""
-    source, target = out / task.name, to / task.name
+def copy_settled(source: Path, target: Path, overwrite: bool = True) -> int:
+    """Copy a grid's committable files (``grid.json``, each settled run's ``result.json`` and ``status.json``, the
+    status last) from ``source`` to ``target``; returns the number of runs copied. Runs still going are left out;
+    without ``overwrite``, so are runs ``target`` holds already."""
     if not (source / "grid.json").exists():
         return 0
     target.mkdir(parents=True, exist_ok=True)
-    shutil.copy2(source / "grid.json", target / "grid.json")
+    if overwrite or not (target / "grid.json").exists():
+        shutil.copy2(source / "grid.json", target / "grid.json")
     copied = 0
     for status in sorted(source.glob("runs/*/seed*/status.json")):
+        run = target / status.parent.relative_to(source)
+        if not overwrite and (run / "status.json").exists():
+            continue
         if json.loads(status.read_text()).get("state") in SETTLED and (status.parent / "result.json").exists():
-            run = target / status.parent.relative_to(source)
             run.mkdir(parents=True, exist_ok=True)
             for name in ("result.json", "status.json"):
                 shutil.copy2(status.parent / name, run / name)
             copied += 1
     return copied
+
+
+def export(task: Task, out: Path, to: Path) -> int:
+    """The grid's settled runs, from ``out`` to ``to`` (to commit them)."""
+    return copy_settled(out / task.name, to / task.name)
+
+
+def restore(task: Task, committed: Path, out: Path) -> int:
+    """The grid's committed runs, from ``committed`` into ``out`` where it has none (a new machine goes on from
+    them: ``compare`` counts them as done)."""
+    return copy_settled(committed / task.name, out / task.name, overwrite=False)
 
 
 def main() -> None:
@@ -127,6 +142,8 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--print", action="store_true", help="print the commands, run nothing")
     parser.add_argument("--export", type=Path, default=None, metavar="DIR", help="copy the settled runs to DIR, run nothing")
+    parser.add_argument("--restore", type=Path, default=None, metavar="DIR",
+                        help="first copy DIR's committed runs into --out where it has none (a new machine)")  # fmt: skip
     args = parser.parse_args()
     for env in args.tasks:
         task = TASKS[env]
@@ -137,6 +154,8 @@ def main() -> None:
         if args.print:
             print(" ".join(command))
             continue
+        if args.restore is not None:
+            print(f"== {env}: {restore(task, args.restore, args.out)} committed runs restored from {args.restore}")
         print(f"== {env}: {seed_entry_cells(task, args.out)} entry cells copied from {task.reference}", flush=True)
         code = subprocess.run(command).returncode
         if code not in (0, 1):  # 1: some run failed (it is retried by a rerun); anything else stops the study

@@ -52,3 +52,18 @@ def test_the_entry_cells_are_copied_from_the_reference_grid_and_exported(tmp_pat
     assert export(task, tmp_path / "out", tmp_path / "docs") == 15  # the running one is left out
     assert not (tmp_path / "docs" / task.name / "runs" / "dqn@learning_rate=0.0092").exists()
     assert yaml.safe_load((tmp_path / "docs" / task.name / "grid.json").read_text()) == {"env": task.env}
+
+
+def test_a_new_machine_goes_on_from_the_committed_runs(tmp_path):
+    """--restore copies a grid's committed runs into an empty --out (and not over runs it holds), so that `compare`
+    counts them as done; control: a run still going is neither exported nor restored."""
+    from benchmarks.off_tune import restore
+
+    task = TASKS["CartPole-v1"]
+    seed_entry_cells(task, tmp_path / "old")
+    (tmp_path / "old" / task.name / "grid.json").write_text(json.dumps({"env": task.env}))
+    assert export(task, tmp_path / "old", tmp_path / "committed") == 15
+    assert restore(task, tmp_path / "committed", tmp_path / "new") == 15
+    assert restore(task, tmp_path / "committed", tmp_path / "new") == 0  # not over what it holds
+    restored = tmp_path / "new" / task.name / "runs" / "dqn" / "seed31" / "status.json"
+    assert json.loads(restored.read_text())["state"] == "done"
