@@ -58,21 +58,41 @@ class SumTree:
 
     def update(self, leaves: np.ndarray, values: np.ndarray) -> None:
         """Set ``levels[0][leaves] = values`` (each leaf at most once) and the sums above them."""
+        if len(leaves) == 1:  # a transition added (every env step): the same sums, by slices
+            self._update_one(int(leaves[0]), values[0])
+            return
         self.levels[0][leaves] = values
         groups = leaves
         for below, level in zip(self.levels[:-1], self.levels[1:], strict=True):
             groups = groups // self.branching
             level[groups] = below.reshape(-1, self.branching)[groups].sum(axis=1)
         if (leaves == self._argmin).any():  # the smallest leaf changed: search them all (rare: it is seldom sampled)
-            positive = np.where(self.levels[0] > 0, self.levels[0], np.inf)
-            self._argmin = int(positive.argmin())
-            self._min = float(positive[self._argmin])
-            if self._min == np.inf:
-                self._argmin = -1
+            self._search_min()
         else:
             smallest = int(np.where(values > 0, values, np.inf).argmin())
             if 0 < values[smallest] < self._min:
                 self._min, self._argmin = float(values[smallest]), int(leaves[smallest])
+
+    def _update_one(self, leaf: int, value: float) -> None:
+        """``update`` of one leaf: each sum over the ``branching`` entries below it, as a slice (the same numbers as
+        the batched sums, numpy summing both alike, at half the cost of the fancy indexing per level)."""
+        self.levels[0][leaf] = value
+        node, width = leaf, self.branching
+        for below, level in zip(self.levels[:-1], self.levels[1:], strict=True):
+            node //= width
+            level[node] = below[node * width : (node + 1) * width].sum()
+        if leaf == self._argmin:  # the smallest leaf changed: search them all
+            self._search_min()
+        elif 0 < value < self._min:
+            self._min, self._argmin = float(value), leaf
+
+    def _search_min(self) -> None:
+        """The smallest positive leaf and its index, by a search over every leaf (-1: none)."""
+        positive = np.where(self.levels[0] > 0, self.levels[0], np.inf)
+        self._argmin = int(positive.argmin())
+        self._min = float(positive[self._argmin])
+        if self._min == np.inf:
+            self._argmin = -1
 
     def find(self, values: np.ndarray) -> np.ndarray:
         """The leaf of each value in [0, total): the first leaf whose inclusive prefix sum exceeds the value."""

@@ -275,3 +275,28 @@ def test_dueling_models_save_and_load(tmp_path):
     assert isinstance(loaded.q_net, DuelingQNetwork)
     obs = th.randn(3, 4)
     assert th.equal(loaded.q_net(obs), model.q_net(obs))
+
+
+def test_one_leaf_updates_keep_every_sum_and_the_minimum_exact():
+    """The one-leaf path of SumTree.update (every add) leaves each level equal, bit for bit, to the sums of the level
+    below recomputed in full, and the minimum to a search over every leaf, through single and batched updates
+    mixed; control: a sum off by one ulp is caught by the comparison."""
+    from sb3_tedqn.prioritized import SumTree
+
+    rng = np.random.default_rng(0)
+    tree = SumTree(5_000)
+    for step in range(3_000):
+        if step % 7 == 0:
+            leaves = rng.choice(5_000, size=32, replace=False)
+            tree.update(leaves, rng.random(32))
+        else:
+            tree.update(np.array([rng.integers(5_000)]), np.array([rng.random() * (step % 5)]))  # zeros too
+    for below, level in zip(tree.levels[:-1], tree.levels[1:], strict=True):
+        sums = below.reshape(-1, tree.branching).sum(axis=1)  # a level is padded with zeros to whole groups
+        assert np.array_equal(level[: len(sums)], sums) and not level[len(sums) :].any()
+    positive = tree.leaves[tree.leaves > 0]
+    assert tree.min() == positive.min() and tree.leaves[tree._argmin] == positive.min()
+    sums = tree.levels[0].reshape(-1, tree.branching).sum(axis=1)
+    off = tree.levels[1][: len(sums)].copy()
+    off[3] = np.nextafter(off[3], np.inf)
+    assert not np.array_equal(off, sums)
