@@ -8,6 +8,7 @@ multipliers below), one ``sb3-tedqn compare`` grid a task.
     python -m benchmarks.off_tune --out runs/off-tune --tasks CartPole-v1
     python -m benchmarks.off_tune --out runs/off-tune --export docs/results   # the settled runs' files, to commit
     python -m benchmarks.off_tune --out runs/off-tune --restore docs/results  # a new machine: go on from them
+    python -m benchmarks.off_tune --report docs/results      # each complete grid's reports (sensitivity, values)
 
 The entry's own cells are the committed grids' runs of the same seeds (a test shows that the code reproduces
 them): they are copied into each grid's folder before its first run, so that ``compare`` counts them as done.
@@ -15,6 +16,7 @@ them): they are copied into each grid's folder before its first run, so that ``c
 
 import argparse
 import json
+import shlex
 import shutil
 import subprocess
 import sys
@@ -31,6 +33,9 @@ RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 ARMS = ("dqn", "dqn@layer_norm=true", "tedqn@layer_norm=true,target_decay=0.2")
 LOW_DIMENSIONAL = {"learning_rate": (0.25, 4, 16), "target_update_interval": (0.1, 4)}
 PIXELS = {"learning_rate": (4,), "target_update_interval": (0.1,)}
+RECOMMENDED, LAYER_NORM = ARMS[2], ARMS[1]
+PAIRS = ((RECOMMENDED, "dqn"), (LAYER_NORM, "dqn"), (RECOMMENDED, LAYER_NORM))
+NAMES = {RECOMMENDED: "recommended", LAYER_NORM: "DQN + LN", "dqn": "DQN"}
 
 
 @dataclass(frozen=True)
@@ -40,6 +45,8 @@ class Task:
     seeds: tuple[int, ...]
     eval_freq: int
     multipliers: dict[str, tuple[float, ...]]
+    threshold: float  # the page's: a configuration works for an arm when its median final score reaches it
+    r_max: float  # the largest reward of one step: the bound on true values is max(r_max, 0) / (1 - gamma)
     setting: str | None = None
 
     @property
@@ -73,17 +80,38 @@ class Task:
                    "--workers", "2", "--out", str(out / self.name)]  # fmt: skip
         return [*command[:4], "--setting", self.setting, *command[4:]] if self.setting else command
 
+    def value_bound(self) -> float:
+        return max(self.r_max, 0.0) / (1.0 - float(self.entry().get("gamma", 0.99)))
+
+    def reports(self, results: Path) -> list[list[str]]:
+        """The grid's two reports: the sensitivity report (the page's three pairs) and its curves and values."""
+        grid = str(results / self.name)
+        pairs = [arg for a, b in PAIRS for arg in ("--pair", a, b)]
+        names = [arg for label, name in NAMES.items() for arg in ("--name", label, name)]
+        threshold = ["--threshold", f"{self.threshold:g}"]
+        return [["sb3-tedqn", "report", grid, "--sensitivity", *self.multipliers, *threshold, *pairs, *names],
+                ["sb3-tedqn", "report", grid, *threshold, "--value-bound", f"{self.value_bound():g}"]]  # fmt: skip
+
+    def settled(self, results: Path) -> int:
+        """How many of the grid's runs under ``results`` are settled (done, or stopped on a non-finite value)."""
+        statuses = (results / self.name / "runs" / label / f"seed{seed}" / "status.json"
+                    for label in self.labels() for seed in self.seeds)  # fmt: skip
+        return sum(status.exists() and json.loads(status.read_text()).get("state") in SETTLED for status in statuses)
+
+    def size(self) -> int:
+        return len(self.labels()) * len(self.seeds)
+
 
 LOW = tuple(range(30, 35))
 TASKS = {
     task.env: task
     for task in (
-        Task("CartPole-v1", "CartPole-v1-adopt-confirm", LOW, 5_000, LOW_DIMENSIONAL),
-        Task("MountainCar-v0", "MountainCar-v0-adopt-confirm", LOW, 10_000, LOW_DIMENSIONAL),
-        Task("Acrobot-v1", "Acrobot-v1-adopt-confirm", LOW, 10_000, LOW_DIMENSIONAL),
-        Task("LunarLander-v3", "LunarLander-v3-adopt-confirm", LOW, 10_000, LOW_DIMENSIONAL),
-        Task("MinAtar/Breakout-v1", "MinAtar-Breakout-v1", tuple(range(5)), 50_000, PIXELS, "minatar-1m"),
-        Task("MinAtar/Asterix-v1", "MinAtar-Asterix-v1", tuple(range(5)), 50_000, PIXELS, "minatar-1m"),
+        Task("CartPole-v1", "CartPole-v1-adopt-confirm", LOW, 5_000, LOW_DIMENSIONAL, 475, 1),
+        Task("MountainCar-v0", "MountainCar-v0-adopt-confirm", LOW, 10_000, LOW_DIMENSIONAL, -110, -1),
+        Task("Acrobot-v1", "Acrobot-v1-adopt-confirm", LOW, 10_000, LOW_DIMENSIONAL, -100, 0),
+        Task("LunarLander-v3", "LunarLander-v3-adopt-confirm", LOW, 10_000, LOW_DIMENSIONAL, 200, 100),  # landing
+        Task("MinAtar/Breakout-v1", "MinAtar-Breakout-v1", tuple(range(5)), 50_000, PIXELS, 9, 1, "minatar-1m"),
+        Task("MinAtar/Asterix-v1", "MinAtar-Asterix-v1", tuple(range(5)), 50_000, PIXELS, 6, 1, "minatar-1m"),
     )
 }
 
@@ -136,6 +164,29 @@ def restore(task: Task, committed: Path, out: Path) -> int:
     return copy_settled(committed / task.name, out / task.name, overwrite=False)
 
 
+def report(envs: list[str], results: Path, dry: bool = False) -> int:
+    """Each complete grid's two reports, then, once every task's grid is complete, the aggregate over them
+    (rule (a)) into ``results/off-tune``; a partial grid is named with its count and left alone."""
+    complete = []
+    for env in envs:
+        task = TASKS[env]
+        settled, size = task.settled(results), task.size()
+        print(f"== {task.name}: {settled}/{size} runs settled" + ("" if settled == size else ", partial: no report"))
+        if settled == size:
+            complete.append(task)
+    commands = [command for task in complete for command in task.reports(results)]
+    if len(complete) == len(TASKS):
+        pairs = [arg for a, b in PAIRS for arg in ("--pair", a, b)]
+        names = [arg for label, name in NAMES.items() for arg in ("--name", label, name)]
+        commands.append(["sb3-tedqn", "report", str(results / "off-tune"), "--sensitivity", *LOW_DIMENSIONAL,
+                         "--grids", *(str(results / task.name) for task in complete), *pairs, *names])  # fmt: skip
+    for command in commands:
+        print(shlex.join(command), flush=True)
+        if not dry and (code := subprocess.run(command).returncode) != 0:
+            return code
+    return 0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("runs/off-tune"))
@@ -144,7 +195,11 @@ def main() -> None:
     parser.add_argument("--export", type=Path, default=None, metavar="DIR", help="copy the settled runs to DIR, run nothing")
     parser.add_argument("--restore", type=Path, default=None, metavar="DIR",
                         help="first copy DIR's committed runs into --out where it has none (a new machine)")  # fmt: skip
+    parser.add_argument("--report", type=Path, default=None, metavar="DIR",
+                        help="render each complete grid's reports in DIR (the committed grids), run nothing else")  # fmt: skip
     args = parser.parse_args()
+    if args.report is not None:
+        sys.exit(report(args.tasks, args.report, args.print))
     for env in args.tasks:
         task = TASKS[env]
         if args.export is not None:

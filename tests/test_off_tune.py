@@ -67,3 +67,34 @@ def test_a_new_machine_goes_on_from_the_committed_runs(tmp_path):
     assert restore(task, tmp_path / "committed", tmp_path / "new") == 0  # not over what it holds
     restored = tmp_path / "new" / task.name / "runs" / "dqn" / "seed31" / "status.json"
     assert json.loads(restored.read_text())["state"] == "done"
+
+
+def test_the_reports_use_the_page_thresholds_and_wait_for_a_complete_grid(tmp_path, capsys):
+    """--report renders a grid only once all its runs are settled, with the threshold its page gives; control: a
+    grid with one run missing is named partial and gets no report command."""
+    import re
+    import shutil
+
+    from benchmarks.off_tune import RESULTS, report
+
+    page = (RESULTS.parent / "off-tune.md").read_text()
+    sentence = re.search(r"the same as in the committed grids: (.*?)\.\n", page, re.S).group(1).replace("\n", " ")
+    written = {name: float(value.replace("−", "-")) for name, value in re.findall(r"([\w-]+) (−?\d+)", sentence)}
+    for env, task in TASKS.items():
+        name = env.removeprefix("MinAtar/").removesuffix("-v1") if env.startswith("MinAtar/") else env
+        assert task.threshold == written[name], env
+    assert TASKS["CartPole-v1"].value_bound() == pytest.approx(1 / (1 - 0.99))  # r_max 1, gamma 0.99
+    assert TASKS["MountainCar-v0"].value_bound() == 0  # every reward is -1: no true value is above 0
+
+    task = TASKS["CartPole-v1"]
+    shutil.copytree(RESULTS / task.name / "runs", tmp_path / task.name / "runs")
+    assert task.settled(tmp_path) == task.size() == 90
+    assert report(["CartPole-v1"], tmp_path, dry=True) == 0
+    printed = capsys.readouterr().out
+    assert "90/90 runs settled\n" in printed
+    assert f"report {tmp_path / task.name} --sensitivity learning_rate target_update_interval --threshold 475 " in printed
+    assert "--value-bound 100" in printed
+    shutil.rmtree(tmp_path / task.name / "runs" / "dqn" / "seed30")
+    assert report(["CartPole-v1"], tmp_path, dry=True) == 0
+    printed = capsys.readouterr().out
+    assert "89/90 runs settled, partial: no report" in printed and "sb3-tedqn report" not in printed
