@@ -36,6 +36,10 @@ PIXELS = {"learning_rate": (4,), "target_update_interval": (0.1,)}
 RECOMMENDED, LAYER_NORM = ARMS[2], ARMS[1]
 PAIRS = ((RECOMMENDED, "dqn"), (LAYER_NORM, "dqn"), (RECOMMENDED, LAYER_NORM))
 NAMES = {RECOMMENDED: "recommended", LAYER_NORM: "DQN + LN", "dqn": "DQN"}
+#: the sensitivity report's --pair and --name arguments (the page's three pairs, each arm by its name)
+PAIR_ARGS = [arg for a, b in PAIRS for arg in ("--pair", a, b)] + [
+    arg for label, name in NAMES.items() for arg in ("--name", label, name)
+]
 
 
 @dataclass(frozen=True)
@@ -86,10 +90,8 @@ class Task:
     def reports(self, results: Path) -> list[list[str]]:
         """The grid's two reports: the sensitivity report (the page's three pairs) and its curves and values."""
         grid = str(results / self.name)
-        pairs = [arg for a, b in PAIRS for arg in ("--pair", a, b)]
-        names = [arg for label, name in NAMES.items() for arg in ("--name", label, name)]
         threshold = ["--threshold", f"{self.threshold:g}"]
-        return [["sb3-tedqn", "report", grid, "--sensitivity", *self.multipliers, *threshold, *pairs, *names],
+        return [["sb3-tedqn", "report", grid, "--sensitivity", *self.multipliers, *threshold, *PAIR_ARGS],
                 ["sb3-tedqn", "report", grid, *threshold, "--value-bound", f"{self.value_bound():g}"]]  # fmt: skip
 
     def settled(self, results: Path) -> int:
@@ -176,10 +178,8 @@ def report(envs: list[str], results: Path, dry: bool = False) -> int:
             complete.append(task)
     commands = [command for task in complete for command in task.reports(results)]
     if len(complete) == len(TASKS):
-        pairs = [arg for a, b in PAIRS for arg in ("--pair", a, b)]
-        names = [arg for label, name in NAMES.items() for arg in ("--name", label, name)]
         commands.append(["sb3-tedqn", "report", str(results / "off-tune"), "--sensitivity", *LOW_DIMENSIONAL,
-                         "--grids", *(str(results / task.name) for task in complete), *pairs, *names])  # fmt: skip
+                         "--grids", *(str(results / task.name) for task in complete), *PAIR_ARGS])  # fmt: skip
     for command in commands:
         print(shlex.join(command), flush=True)
         if not dry and (code := subprocess.run(command).returncode) != 0:
