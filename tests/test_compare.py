@@ -30,6 +30,7 @@ def statuses_mtime(out: Path) -> dict[str, float]:
     return {str(p.relative_to(out)): p.stat().st_mtime for p in out.glob("runs/*/*/status.json")}
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_grid_report_and_resume(tmp_path):
     grid = GridSpec(algos=("dqn", "tedqn"), seeds=(0, 1), **TINY)
     statuses = run_grid(grid, tmp_path, workers=2, interval=1)
@@ -197,6 +198,7 @@ def test_a_run_stopped_after_its_training_ended_is_exported_not_retrained(tmp_pa
     assert "Nothing to resume" in (ignored / "train.log").read_text()
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_failed_run_is_reported_and_others_finish(tmp_path):
     conf = tmp_path / "conf"
     conf.mkdir()
@@ -823,6 +825,7 @@ def test_the_report_commands_new_options_reach_their_functions(tmp_path):
         assert re.search(rf"^\| dqn \| [^|]+ \| {over}/{seeds} \|$", text, re.M), text
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_a_run_stopped_on_a_non_finite_value_keeps_its_evaluations_and_is_not_rerun(tmp_path):
     # a learning rate of 1e30: the first gradient steps after learning_starts overflow the Q-values
     spec = dict(TINY, params=("learning_starts:600", "target_update_interval:50", "learning_rate:1e30"))

@@ -71,6 +71,7 @@ def test_compiled_step_equals_eager_step():
             assert other == value if isinstance(value, dict) else th.equal(other, value), key
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_compiled_step_does_not_recompile_when_schedules_move():
     model = make(True, learning_rate=lambda progress: 1e-3 * progress)
     train_rounds(model, 2)  # the first calls compile (a second one for the learning rate, then symbolic)

@@ -501,6 +501,7 @@ def test_an_env_with_no_entry_anywhere_gets_sb3s_defaults_with_a_budget(tmp_path
         find_entry(hyperparams_file("dqn"), "FrozenLake-v1", None, "dqn")  # no budget: how to give an entry
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_train_the_recommended_setting_on_the_users_env(tmp_path):
     """`train --setting recommended -conf my.yml` on Taxi-v4 (the user's entry) and on FrozenLake-v1 with -n (no entry
     anywhere): each trains the model the derived entry describes."""
@@ -521,6 +522,7 @@ def test_train_the_recommended_setting_on_the_users_env(tmp_path):
     assert failed.returncode != 0 and "give -n N" in failed.stderr and len(failed.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_diagnose_the_users_env_with_their_file_or_sb3s_defaults(tmp_path):
     mine = users_file(tmp_path, "FrozenLake-v1", {**TAXI, "n_timesteps": 1000})
     out = cli("diagnose", "--env", "FrozenLake-v1", "--seeds", "1", "-conf", str(mine), "--out", "fl", cwd=tmp_path)
