@@ -8,7 +8,8 @@ multipliers below), one ``sb3-tedqn compare`` grid a task.
     python -m benchmarks.off_tune --out runs/off-tune --tasks CartPole-v1
     python -m benchmarks.off_tune --out runs/off-tune --export docs/results   # the settled runs' files, to commit
     python -m benchmarks.off_tune --out runs/off-tune --restore docs/results  # a new machine: go on from them
-    python -m benchmarks.off_tune --report docs/results      # each complete grid's reports (sensitivity, values)
+    python -m benchmarks.off_tune --report docs/results      # each complete grid's reports (sensitivity, values,
+                                                             # and the page's P's on each side: sides.md)
 
 The entry's own cells are the committed grids' runs of the same seeds (a test shows that the code reproduces
 them): they are copied into each grid's folder before its first run, so that ``compare`` counts them as done.
@@ -26,6 +27,7 @@ from pathlib import Path
 import yaml
 
 from sb3_tedqn.compare.grid import SETTLED
+from sb3_tedqn.compare.sensitivity import ENTRY, improvement
 from sb3_tedqn.zoo import hyperparams_file
 from sb3_tedqn.zoo.hyperparams import load_entry
 
@@ -166,9 +168,54 @@ def restore(task: Task, committed: Path, out: Path) -> int:
     return copy_settled(committed / task.name, out / task.name, overwrite=False)
 
 
+def side(config: str) -> str | None:
+    """The page's side of a configuration of the sensitivity report ("<key> x<multiplier>"): "fast" where the
+    target moves faster (a higher learning rate, a shorter target period), "slow" where it moves slower; None for
+    the entry."""
+    if config == ENTRY:
+        return None
+    key, multiplier = config.rsplit(" x", 1)
+    return "fast" if (float(multiplier) > 1) == (key == "learning_rate") else "slow"
+
+
+def sides(task: Task, results: Path, reps: int = 2000) -> dict[str, dict]:
+    """The page's three P's on each side of the task's grid (its configurations on that side as tasks, stratified
+    over them), from the grid's ``sensitivity.json``: side -> {"configs": [...], pair -> {"finals", "areas"}}."""
+    cells = json.loads((results / task.name / "sensitivity.json").read_text())["cells"]
+    found = {}
+    for name in ("fast", "slow"):
+        configs = [config for config in cells if side(config) == name]
+        if configs:
+            chosen = [cells[config] for config in configs]
+            found[name] = {"configs": configs, **{f"{a} > {b}": {measure: improvement(chosen, a, b, measure, reps)
+                                                                 for measure in ("finals", "areas")}
+                                                  for a, b in PAIRS}}  # fmt: skip
+    return found
+
+
+def write_sides(task: Task, results: Path) -> str:
+    """``sides.md`` and ``sides.json`` beside the grid's sensitivity report; returns the text."""
+    found = sides(task, results)
+    fmt = lambda p: "—" if p is None else f"{p['point']:.2f} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}]"  # noqa: E731
+    lines = [f"# {task.env}: P(A > B) on each side", "",
+             "Each side's configurations as tasks, the bootstrap stratified over them (2,000 draws): the fast side "
+             "has the target moving faster (a higher learning rate, a shorter target period), the slow side slower.",
+             "", "| pair | side | configurations | final score | area |", "|---|---|---|---|---|"]  # fmt: skip
+    for a, b in PAIRS:
+        for name, found_side in found.items():
+            p = found_side[f"{a} > {b}"]
+            lines.append(f"| {NAMES[a]} > {NAMES[b]} | {name} | {', '.join(found_side['configs'])} | "
+                         f"{fmt(p['finals'])} | {fmt(p['areas'])} |")  # fmt: skip
+    text = "\n".join(lines) + "\n"
+    (results / task.name / "sides.md").write_text(text)
+    (results / task.name / "sides.json").write_text(json.dumps(found, indent=1))
+    return text
+
+
 def report(envs: list[str], results: Path, dry: bool = False) -> int:
     """Each complete grid's two reports, then, once every task's grid is complete, the aggregate over them
-    (rule (a)) into ``results/off-tune``; a partial grid is named with its count and left alone."""
+    (rule (a)) into ``results/off-tune``, and each complete grid's P's on each side (``sides.md``); a partial grid
+    is named with its count and left alone."""
     complete = []
     for env in envs:
         task = TASKS[env]
@@ -184,6 +231,10 @@ def report(envs: list[str], results: Path, dry: bool = False) -> int:
         print(shlex.join(command), flush=True)
         if not dry and (code := subprocess.run(command).returncode) != 0:
             return code
+    for task in complete:
+        print(f"sides: {results / task.name / 'sides.md'}")
+        if not dry:
+            print(write_sides(task, results), flush=True)
     return 0
 
 

@@ -98,3 +98,42 @@ def test_the_reports_use_the_page_thresholds_and_wait_for_a_complete_grid(tmp_pa
     assert report(["CartPole-v1"], tmp_path, dry=True) == 0
     printed = capsys.readouterr().out
     assert "89/90 runs settled, partial: no report" in printed and "sb3-tedqn report" not in printed
+
+
+def test_the_p_on_each_side_is_over_that_sides_configurations_only(tmp_path):
+    """sides.md's P(A > B) on the fast side (learning rate × 4 and × 16, target period × 1/10) and on the slow side
+    (× 1/4 and × 4), against a plain count over seed pairs; control: the entry, where A always wins, is on neither
+    side (counted in, it would move both points)."""
+    import numpy as np
+
+    from benchmarks.off_tune import PAIRS, side, sides
+
+    task = TASKS["CartPole-v1"]
+    configs = ["entry", "learning_rate x0.25", "learning_rate x4", "learning_rate x16", "target_update_interval x0.1",
+               "target_update_interval x4"]  # fmt: skip
+    rng = np.random.default_rng(0)
+    cells = {config: {arm: {"finals": rng.integers(0, 5, 5).astype(float).tolist(),
+                            "areas": rng.normal(size=5).tolist()} for arm in ARMS} for config in configs}  # fmt: skip
+    a, b = PAIRS[0]
+    cells["entry"][a]["finals"], cells["entry"][b]["finals"] = [9.0] * 5, [0.0] * 5
+    (tmp_path / task.name).mkdir()
+    (tmp_path / task.name / "sensitivity.json").write_text(json.dumps({"cells": cells}))
+
+    def plain(chosen, a, b, measure):  # P(a > b) per configuration, ties counted half, averaged over them
+        per = []
+        for config in chosen:
+            x, y = cells[config][a][measure], cells[config][b][measure]
+            per.append(sum((xi > yj) + 0.5 * (xi == yj) for xi in x for yj in y) / (len(x) * len(y)))
+        return sum(per) / len(per)
+
+    expected = {"fast": configs[2:5], "slow": [configs[1], configs[5]]}
+    assert {config: side(config) for config in configs} == {"entry": None, **dict.fromkeys(expected["fast"], "fast"),
+                                                           **dict.fromkeys(expected["slow"], "slow")}  # fmt: skip
+    found = sides(task, tmp_path, reps=200)
+    for name, chosen in expected.items():
+        assert found[name]["configs"] == chosen
+        for pa, pb in PAIRS:
+            for measure in ("finals", "areas"):
+                assert found[name][f"{pa} > {pb}"][measure]["point"] == pytest.approx(plain(chosen, pa, pb, measure))
+        with_entry = plain(["entry", *chosen], a, b, "finals")
+        assert abs(with_entry - found[name][f"{a} > {b}"]["finals"]["point"]) > 0.05
