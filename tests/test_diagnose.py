@@ -256,6 +256,7 @@ def with_gym(*command: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *command], env=env, capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_an_sb3_1x_file_with_gym_spaces_where_gym_is_installed(sb3_file, tmp_path, capsys):
     """RL Zoo's published DQN agents (SB3 1.x) pickled their spaces with `gym`. Where gym is installed they unpickle
     as gym spaces: diagnosed (SB3 converts them, as its own DQN.load does), with the held-out max Q of the same

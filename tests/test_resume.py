@@ -87,6 +87,7 @@ def uninterrupted(tmp_path_factory) -> Path:
     return folder
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_a_run_killed_three_times_ends_as_the_uninterrupted_run(uninterrupted, tmp_path):
     rng = random.Random(2026)
     pattern = str(tmp_path / "checkpoints")
@@ -208,6 +209,7 @@ def test_zoo_subproc_run_resumes_bit_for_bit(tmp_path):
         assert _monitor_rows(run / monitor) == _monitor_rows(full / monitor), monitor
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_zoo_resume_of_a_run_killed_before_its_first_checkpoint_starts_over(tmp_path):
     process = _zoo(tmp_path)
     run = tmp_path / "logs" / "tedqn" / "CartPole-v1_1"

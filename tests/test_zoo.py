@@ -126,6 +126,7 @@ def test_atari_through_the_zoo_path(tmp_path):
     cli("enjoy", "--algo", "tedqn", "--env", "PongNoFrameskip-v4", "-f", "logs", "-n", "100", "--no-render", cwd=tmp_path)
 
 
+@pytest.mark.ci  # moved out of `make test` to keep it under ten minutes; .ci/run runs it after `make test`
 def test_minatar_through_the_zoo_path(tmp_path):
     """A MinAtar game with the `minatar` entry (the MinAtar DQN baseline's network and optimizer): 200 gradient
     steps through the zoo path, then replayed by enjoy."""
