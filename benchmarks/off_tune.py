@@ -26,7 +26,7 @@ from pathlib import Path
 
 import yaml
 
-from sb3_tedqn.compare.grid import SETTLED
+from sb3_tedqn.compare.grid import SETTLED, record_codes
 from sb3_tedqn.compare.sensitivity import ENTRY, improvement
 from sb3_tedqn.zoo import hyperparams_file
 from sb3_tedqn.zoo.hyperparams import load_entry
@@ -138,7 +138,9 @@ def seed_entry_cells(task: Task, out: Path) -> int:
 def copy_settled(source: Path, target: Path, overwrite: bool = True) -> int:
     """Copy a grid's committable files (``grid.json``, each settled run's ``result.json`` and ``status.json``, the
     status last) from ``source`` to ``target``; returns the number of runs copied. Runs still going are left out;
-    without ``overwrite``, so are runs ``target`` holds already."""
+    without ``overwrite``, so are runs ``target`` holds already. With ``overwrite`` (an export), ``target``'s
+    ``grid.json`` names the code versions of the runs it holds, as a finished grid's does (``compare`` writes them
+    into ``source``'s only when the grid finishes)."""
     if not (source / "grid.json").exists():
         return 0
     target.mkdir(parents=True, exist_ok=True)
@@ -154,6 +156,8 @@ def copy_settled(source: Path, target: Path, overwrite: bool = True) -> int:
             for name in ("result.json", "status.json"):
                 shutil.copy2(status.parent / name, run / name)
             copied += 1
+    if overwrite:
+        record_codes(target, [json.loads(f.read_text()) for f in sorted(target.glob("runs/*/seed*/status.json"))])
     return copied
 
 

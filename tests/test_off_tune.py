@@ -51,7 +51,35 @@ def test_the_entry_cells_are_copied_from_the_reference_grid_and_exported(tmp_pat
     (running / "status.json").write_text(json.dumps({"state": "running"}))
     assert export(task, tmp_path / "out", tmp_path / "docs") == 15  # the running one is left out
     assert not (tmp_path / "docs" / task.name / "runs" / "dqn@learning_rate=0.0092").exists()
-    assert yaml.safe_load((tmp_path / "docs" / task.name / "grid.json").read_text()) == {"env": task.env}
+    exported = yaml.safe_load((tmp_path / "docs" / task.name / "grid.json").read_text())
+    assert exported["env"] == task.env
+
+
+def test_an_export_names_the_code_of_the_runs_it_holds(tmp_path):
+    """A grid still running has no ``code`` in its grid.json (compare writes it at the end); the export's names the
+    code versions of the settled runs it copied, each once; control: a run still going adds none."""
+    task = TASKS["CartPole-v1"]
+    seed_entry_cells(task, tmp_path / "out")
+    out = tmp_path / "out" / task.name
+    (out / "grid.json").write_text(json.dumps({"env": task.env}))
+    new = {"version": "9.9.9", "commit": "f" * 40}
+    for seed, state in ((30, "done"), (31, "non-finite"), (32, "running")):
+        run = out / "runs" / "dqn@learning_rate=0.0092" / f"seed{seed}"
+        run.mkdir(parents=True)
+        (run / "result.json").write_text("{}")
+        (run / "status.json").write_text(json.dumps({"state": state, "code": {**new, "seed": seed}}))
+    assert export(task, tmp_path / "out", tmp_path / "docs") == 17
+    entry_codes = []
+    for status in sorted(out.glob("runs/*/seed*/status.json")):
+        code = json.loads(status.read_text())["code"]
+        if "seed" not in code and code not in entry_codes:
+            entry_codes.append(code)
+    assert entry_codes  # the copied entry cells name their code
+    codes = json.loads((tmp_path / "docs" / task.name / "grid.json").read_text())["code"]
+    assert sorted(map(json.dumps, codes)) == sorted(
+        map(json.dumps, entry_codes + [{**new, "seed": 30}, {**new, "seed": 31}])
+    )
+    assert json.loads((out / "grid.json").read_text()) == {"env": task.env}  # the running grid's own is left alone
 
 
 def test_a_new_machine_goes_on_from_the_committed_runs(tmp_path):
