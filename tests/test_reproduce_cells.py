@@ -14,7 +14,8 @@ here; the grids then need rerunning.
 
 As for the CartPole-v1 reproduction (``test_reproduce_grid``), bit-identity holds only on the kind of processor
 that recorded it. On a kind with no recording the rerun passes if it equals a recorded kind's; otherwise the test
-checks that the same short cell run twice gives the same numbers, and skips, naming the machine. A recording
+checks that the same short cell run twice gives the same numbers, and skips, naming the machine. A kind whose recording predates an
+arm of its short cell is checked on the arms it holds, and the test warns of the rest. A recording
 for another kind comes from the grids' commit: this file run by the Python of an environment installed from a
 worktree of that commit (``record`` refuses other code), from this checkout's root:
 
@@ -27,6 +28,7 @@ import json
 import re
 import shutil
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,7 +78,7 @@ REUSED = {"off-tune": ("minatar", "adopt-confirm")}
 FAMILIES["off-tune"] = tuple(f"{task}-off-tune" for task in ("CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3",
                                                               "MinAtar-Breakout-v1", "MinAtar-Asterix-v1"))  # fmt: skip
 SHORTS = (
-    Short("MinAtar-Breakout-v1", ("dqn", RECOMMENDED), 0, 10_000, "minatar"),  # 1,250 gradient steps
+    Short("MinAtar-Breakout-v1", ARMS, 0, 10_000, "minatar"),  # 1,250 gradient steps
     Short("CartPole-v1-adopt-confirm", ARMS, 30, 3_000, "adopt-confirm"),
     Short("MountainCar-v0-adopt-confirm", ARMS, 30, 3_000, "adopt-confirm"),
     Short("Acrobot-v1-adopt-confirm", ARMS, 30, 2_000, "adopt-confirm"),
@@ -119,8 +121,9 @@ def recordings(short: Short) -> dict[str, Path]:
 
 
 def recorded(short: Short, folder: Path) -> dict[str, dict]:
+    """The short cell's arms that a recording holds (one made before an arm joined the short cell lacks it)."""
     return {label: json.loads((folder / label / f"seed{short.seed}" / "result.json").read_text())
-            for label in short.labels}  # fmt: skip
+            for label in short.labels if (folder / label / f"seed{short.seed}" / "result.json").is_file()}  # fmt: skip
 
 
 @pytest.mark.ci  # each a few short runs side by side, up to half a minute; .ci/run runs them after `make test`
@@ -131,14 +134,24 @@ def test_a_short_cell_of_a_reused_grid_is_reproduced_bit_for_bit(short, tmp_path
     assert results[short.labels[0]]["q"] != results[short.labels[-1]]["q"]
     here = machine_name(machine())
     own = recordings(short).get(folder_name(machine()))
+    unchecked = set(short.labels)
     if own is not None:  # this kind has a recording from the grids' commit: it must hold bit for bit
         for label, committed in recorded(short, own).items():
             hint = f"{label}, compared with {own.relative_to(ROOT)}; this machine: {here}"
             assert results[label].keys() == committed.keys(), hint
             for key in committed:
                 assert results[label][key] == committed[key], f"{key} differs from the grids' code ({hint})"
+            unchecked.discard(label)
+    for folder in recordings(short).values():  # as a recorded kind
+        unchecked -= {label for label, committed in recorded(short, folder).items() if results[label] == committed}
+    if not unchecked:
         return
-    if any(recorded(short, folder) == results for folder in recordings(short).values()):  # as a recorded kind
+    if unchecked != set(short.labels):  # some arms were checked bit for bit: say which were not
+        warnings.warn(
+            f"{short.grid}: {', '.join(sorted(unchecked))} not checked bit for bit on this kind of processor "
+            f"({here}): its recording lacks them and no other kind's matches; record them with "
+            f"`<worktree>/.venv/bin/python tests/test_reproduce_cells.py --record {short.family}`"
+        )
         return
     again = run_short(short, tmp_path / "again")
     assert again == results, f"two runs of the same short cell differ on this machine ({here}): not deterministic"
@@ -155,9 +168,11 @@ def test_a_short_cell_of_a_reused_grid_is_reproduced_bit_for_bit(short, tmp_path
 def test_the_recordings_come_from_the_grids_commit_and_machine(short):
     """Each recording was trained from the commit its grids ran from, on the machine its folder names."""
     assert recordings(short), f"no recording of the short cell of {short.grid} is committed"
+    held = {label for folder in recordings(short).values() for label in recorded(short, folder)}
+    assert held == set(short.labels), f"no kind of processor has a recording of {set(short.labels) - held}"
     commit = family_commit(short.family)
     for name, folder in recordings(short).items():
-        for label in short.labels:
+        for label in recorded(short, folder):
             status = json.loads((folder / label / f"seed{short.seed}" / "status.json").read_text())
             assert status["state"] == "done" and status["algo"] == label, (name, label)
             assert status["code"]["commit"] == commit, (name, label, status["code"])
