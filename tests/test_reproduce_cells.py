@@ -14,10 +14,10 @@ here; the grids then need rerunning.
 
 As for the CartPole-v1 reproduction (``test_reproduce_grid``), bit-identity holds only on the kind of processor
 that recorded it. On a kind with no recording the rerun passes if it equals a recorded kind's; otherwise the test
-checks that the same short cell run twice gives the same numbers, and skips, naming the machine. A kind whose recording predates an
-arm of its short cell is checked on the arms it holds, and the test warns of the rest. A recording
-for another kind comes from the grids' commit: this file run by the Python of an environment installed from a
-worktree of that commit (``record`` refuses other code), from this checkout's root:
+checks that the same short cell run twice gives the same numbers, and skips, naming the machine. A kind whose
+recording predates an arm of its short cell is checked on the arms it holds, and the test warns of the rest. A
+recording for another kind comes from the grids' commit: this file run by the Python of an environment installed
+from a worktree of that commit (``record`` refuses other code), from this checkout's root:
 
     <worktree>/.venv/bin/python tests/test_reproduce_cells.py --record minatar
     <worktree>/.venv/bin/python tests/test_reproduce_cells.py --record adopt-confirm
