@@ -77,7 +77,7 @@ def test_an_export_names_the_code_of_the_runs_it_holds(tmp_path):
     assert entry_codes  # the copied entry cells name their code
     codes = json.loads((tmp_path / "docs" / task.name / "grid.json").read_text())["code"]
     assert sorted(map(json.dumps, codes)) == sorted(
-        map(json.dumps, entry_codes + [{**new, "seed": 30}, {**new, "seed": 31}])
+        map(json.dumps, [*entry_codes, {**new, "seed": 30}, {**new, "seed": 31}])
     )
     assert json.loads((out / "grid.json").read_text()) == {"env": task.env}  # the running grid's own is left alone
 

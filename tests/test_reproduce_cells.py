@@ -150,7 +150,8 @@ def test_a_short_cell_of_a_reused_grid_is_reproduced_bit_for_bit(short, tmp_path
         warnings.warn(
             f"{short.grid}: {', '.join(sorted(unchecked))} not checked bit for bit on this kind of processor "
             f"({here}): its recording lacks them and no other kind's matches; record them with "
-            f"`<worktree>/.venv/bin/python tests/test_reproduce_cells.py --record {short.family}`"
+            f"`<worktree>/.venv/bin/python tests/test_reproduce_cells.py --record {short.family}`",
+            stacklevel=1,
         )
         return
     again = run_short(short, tmp_path / "again")
