@@ -9,7 +9,9 @@ multipliers below), one ``sb3-tedqn compare`` grid a task.
     python -m benchmarks.off_tune --out runs/off-tune --export docs/results   # the settled runs' files, to commit
     python -m benchmarks.off_tune --out runs/off-tune --restore docs/results  # a new machine: go on from them
     python -m benchmarks.off_tune --report docs/results      # each complete grid's reports (sensitivity, values,
-                                                             # and the page's P's on each side: sides.md)
+                                                             # and the page's P's on each side: sides.md); once
+                                                             # all six are: the aggregate and the page's rule
+                                                             # (benchmarks/off_tune_rule.py: decision.md)
 
 The entry's own cells are the committed grids' runs of the same seeds (a test shows that the code reproduces
 them): they are copied into each grid's folder before its first run, so that ``compare`` counts them as done.
@@ -219,7 +221,8 @@ def write_sides(task: Task, results: Path) -> str:
 def report(envs: list[str], results: Path, dry: bool = False) -> int:
     """Each complete grid's two reports, then, once every task's grid is complete, the aggregate over them
     (rule (a)) into ``results/off-tune``, and each complete grid's P's on each side (``sides.md``); a partial grid
-    is named with its count and left alone."""
+    is named with its count and left alone. Once every grid is complete, the page's rule on them
+    (``results/off-tune/decision.md``)."""
     complete = []
     for env in envs:
         task = TASKS[env]
@@ -239,6 +242,11 @@ def report(envs: list[str], results: Path, dry: bool = False) -> int:
         print(f"sides: {results / task.name / 'sides.md'}")
         if not dry:
             print(write_sides(task, results), flush=True)
+    if len(complete) == len(TASKS):  # the page's rule, on the reports just written
+        rule = [sys.executable, "-m", "benchmarks.off_tune_rule", str(results)]
+        print(shlex.join(rule), flush=True)
+        if not dry:
+            return subprocess.run(rule).returncode
     return 0
 
 

@@ -76,9 +76,7 @@ def test_an_export_names_the_code_of_the_runs_it_holds(tmp_path):
             entry_codes.append(code)
     assert entry_codes  # the copied entry cells name their code
     codes = json.loads((tmp_path / "docs" / task.name / "grid.json").read_text())["code"]
-    assert sorted(map(json.dumps, codes)) == sorted(
-        map(json.dumps, [*entry_codes, {**new, "seed": 30}, {**new, "seed": 31}])
-    )
+    assert sorted(map(json.dumps, codes)) == sorted(map(json.dumps, [*entry_codes, {**new, "seed": 30}, {**new, "seed": 31}]))
     assert json.loads((out / "grid.json").read_text()) == {"env": task.env}  # the running grid's own is left alone
 
 
@@ -122,6 +120,15 @@ def test_the_reports_use_the_page_thresholds_and_wait_for_a_complete_grid(tmp_pa
     assert "90/90 runs settled\n" in printed
     assert f"report {tmp_path / task.name} --sensitivity learning_rate target_update_interval --threshold 475 " in printed
     assert "--value-bound 100" in printed
+    assert "benchmarks.off_tune_rule" not in printed and "--grids" not in printed  # five tasks to go: no rule yet
+    import benchmarks.off_tune as off_tune
+
+    with pytest.MonkeyPatch.context() as patch:  # a study of this one task: it is complete, so the rule follows
+        patch.setattr(off_tune, "TASKS", {"CartPole-v1": task})
+        assert report(["CartPole-v1"], tmp_path, dry=True) == 0
+        printed = capsys.readouterr().out
+        assert f"--grids {tmp_path / task.name}" in printed
+        assert f"-m benchmarks.off_tune_rule {tmp_path}\n" in printed
     shutil.rmtree(tmp_path / task.name / "runs" / "dqn" / "seed30")
     assert report(["CartPole-v1"], tmp_path, dry=True) == 0
     printed = capsys.readouterr().out
