@@ -172,3 +172,26 @@ def test_the_p_on_each_side_is_over_that_sides_configurations_only(tmp_path):
                 assert found[name][f"{pa} > {pb}"][measure]["point"] == pytest.approx(plain(chosen, pa, pb, measure))
         with_entry = plain(["entry", *chosen], a, b, "finals")
         assert abs(with_entry - found[name][f"{a} > {b}"]["finals"]["point"]) > 0.05
+
+
+def test_the_page_above_its_results_is_as_committed_before_the_first_run():
+    """docs/off-tune.md above its `---` (design, predictions, rule) is the text of the commit its new runs ran from
+    (named in the grids' grid.json), not edited since; control: the part compared holds the rule and the
+    predictions, and the results below it are not part of it."""
+    import subprocess
+    import warnings
+
+    from benchmarks.off_tune import RESULTS
+    from tests.test_reproduce_cells import family_commit
+
+    page = (RESULTS.parent / "off-tune.md").read_text()
+    head, _, results = page.partition("\n---\n")
+    assert "## The rule (written first)" in head and "## Predictions (before the runs)" in head and "## Results" in results
+    commit = family_commit("off-tune")
+    shown = subprocess.run(["git", "show", f"{commit}:docs/off-tune.md"], cwd=RESULTS.parents[1],
+                           capture_output=True, text=True)  # fmt: skip
+    if shown.returncode != 0:  # not a git checkout with that commit (a source tarball)
+        warnings.warn(f"the page's text at {commit[:12]} could not be read ({shown.stderr.strip()}): not checked",
+                      stacklevel=1)  # fmt: skip
+        return
+    assert shown.stdout.partition("\n---\n")[0] == head, f"docs/off-tune.md above its --- differs from {commit[:12]}'s"
