@@ -409,7 +409,8 @@ def test_a_bug_shows_as_a_bug_not_as_bad_input(sb3_file, capsys, monkeypatch):
     import sb3_tedqn.diagnose as diagnose
 
     def broken(*args, **kwargs):
-        return None["heldout_q"]  # a bug: TypeError
+        found = None
+        return found["heldout_q"]  # a bug: TypeError (written through a name: a literal None warns when compiled)
 
     monkeypatch.setattr(diagnose, "diagnose_model", broken)
     with pytest.raises(SystemExit) as exit_info:
