@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.off_tune import NAMES, PAIRS, TASKS
+from benchmarks.off_tune_tables import p_text
 
 
 def above(p: dict[str, Any]) -> bool:
@@ -31,10 +32,6 @@ def above(p: dict[str, Any]) -> bool:
 
 def below(p: dict[str, Any]) -> bool:
     return p["ci95"][1] < 0.5
-
-
-def fmt(p: dict[str, Any]) -> str:
-    return f"{p['point']:.2f} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}]"
 
 
 def apply_rule(aggregate: dict[str, Any], grids: dict[str, dict[str, Any]], sides: dict[str, dict[str, Any]],
@@ -97,7 +94,7 @@ def write(decisions: list[dict[str, Any]], out: Path) -> str:
     for d in decisions:
         a, b = d["pair"].split(" > ")
         marks = " | ".join("holds" if d["holds"][k] else "fails" for k in "abc")
-        lines.append(f"| {NAMES.get(a, a)} > {NAMES.get(b, b)} | {fmt(d['over_cells'])} | {marks} | {d['says']} |")
+        lines.append(f"| {NAMES.get(a, a)} > {NAMES.get(b, b)} | {p_text(d['over_cells'])} | {marks} | {d['says']} |")
     text = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / "decision.md").write_text(text)
