@@ -23,15 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.off_tune import NAMES, PAIRS, TASKS
-from benchmarks.off_tune_tables import p_text
-
-
-def above(p: dict[str, Any]) -> bool:
-    return p["ci95"][0] > 0.5
-
-
-def below(p: dict[str, Any]) -> bool:
-    return p["ci95"][1] < 0.5
+from benchmarks.off_tune_tables import above, below, p_text
 
 
 def apply_rule(aggregate: dict[str, Any], grids: dict[str, dict[str, Any]], sides: dict[str, dict[str, Any]],
@@ -50,8 +42,6 @@ def apply_rule(aggregate: dict[str, Any], grids: dict[str, dict[str, Any]], side
             "env": env, "p": task["p"][key],
             "sides": [name for name, side in sides[env].items() if below(side[key]["finals"])],
             "configs": [config for config, p in cells.items() if below(p["finals"])],
-            "works_b_not_a": sorted({row["config"] for row in grids[env]["rows"] if row["arm"] == b and row["works"]}
-                                    - {row["config"] for row in grids[env]["rows"] if row["arm"] == a and row["works"]}),
         })  # fmt: skip
     fewer = [{"env": t["env"], a: t["works"][a], b: t["works"][b], "configs": t["configs"]}
              for t in aggregate["tasks"] if t["works"][a] < t["works"][b]]  # fmt: skip

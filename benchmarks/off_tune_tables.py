@@ -43,8 +43,17 @@ def p_text(p: dict[str, Any]) -> str:
     return f"{p['point']:.2f} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}]"
 
 
+def above(p: dict[str, Any]) -> bool:
+    """The 95% interval lies wholly above 0.5 (one that touches 0.5 is a tie)."""
+    return p["ci95"][0] > 0.5
+
+
+def below(p: dict[str, Any]) -> bool:
+    return p["ci95"][1] < 0.5
+
+
 def verdict(p: dict[str, Any]) -> str:
-    return "**better**" if p["ci95"][0] > 0.5 else "**worse**" if p["ci95"][1] < 0.5 else "tie"
+    return "**better**" if above(p) else "**worse**" if below(p) else "tie"
 
 
 def predictions(page: str) -> dict[tuple[str, str], list[str]]:
