@@ -52,13 +52,14 @@ class Short:
     seed: int
     n_timesteps: int
     family: str  # the set of grids that ran from one commit
+    settings: str = ""  # the committed grid whose grid.json gives the settings, where not the grid's own
 
     @property
     def folder(self) -> Path:
         return RESULTS / self.grid
 
     def spec(self) -> GridSpec:
-        saved = json.loads((self.folder / "grid.json").read_text())
+        saved = json.loads((RESULTS / (self.settings or self.grid) / "grid.json").read_text())
         half = self.n_timesteps // 2
         return GridSpec(
             env=saved["env"], algos=self.labels, seeds=(self.seed,), n_timesteps=self.n_timesteps,
@@ -87,7 +88,35 @@ SHORTS = (
     Short(
         "CartPole-v1-off-tune", ("dqn@learning_rate=0.0092", f"{RECOMMENDED},target_update_interval=10"), 30, 3_000, "off-tune"
     ),
+    # the conv network's new configurations; the grid's setting is its entry's, the MinAtar grid's (a test holds it)
+    Short(
+        "MinAtar-Breakout-v1-off-tune",
+        ("dqn@learning_rate=0.001", f"{RECOMMENDED},target_update_interval=100"),
+        0,
+        10_000,
+        "off-tune",
+        settings="MinAtar-Breakout-v1",
+    ),
 )
+
+
+@pytest.mark.parametrize("short", [short for short in SHORTS if short.settings], ids=lambda short: short.grid)
+def test_a_short_cell_read_from_another_grid_has_that_grids_settings(short):
+    """A short cell whose settings come from another grid (its entry's) stands for its own grid only while that
+    grid's committed settings are the same."""
+    own = short.folder / "grid.json"
+    keys = ("env", "setting", "params", "conf_dir")
+    if own.exists():  # once the grid runs: its setting must be the one the short cell was recorded with
+        saved, source = (json.loads(path.read_text()) for path in (own, RESULTS / short.settings / "grid.json"))
+        assert {k: saved.get(k) for k in keys} == {k: source.get(k) for k in keys}, (short.grid, short.settings)
+    from benchmarks.off_tune import TASKS  # here, not above: `--record` runs this file with the grids' code
+
+    # and before: the grid's planned command runs the same env and setting, with nothing more
+    task = next(task for task in TASKS.values() if task.name == short.grid)
+    source = json.loads((RESULTS / short.settings / "grid.json").read_text())
+    assert task.env == source["env"] and task.reference == short.settings and not source["params"]
+    command = task.command(Path("runs"))
+    assert command[command.index("--setting") + 1] == source["setting"], command
 
 
 def folder_name(record: dict) -> str:
