@@ -55,3 +55,30 @@ def test_the_verdict_reads_an_interval_touching_half_as_a_tie():
     assert off_tune_tables.verdict({"ci95": [0.5, 0.9]}) == "tie"
     assert off_tune_tables.verdict({"ci95": [0.51, 0.9]}) == "**better**"
     assert off_tune_tables.verdict({"ci95": [0.1, 0.49]}) == "**worse**"
+
+
+def test_a_minatar_grid_gets_three_rows_and_the_fast_side_only(tmp_path):
+    """The MinAtar games have three configurations and no slow side: their tables have the entry, the learning rate
+    × 4 and the target period × 1/10, one side's columns with the game's predictions, and the game's predicted
+    counts. Built from a committed grid's reports cut to those configurations (the numbers are not MinAtar's)."""
+    if not COMPLETE:
+        pytest.fail("no complete off-tune grid is committed")
+    kept = ("entry", "learning_rate x4", "target_update_interval x0.1")
+    report = json.loads((RESULTS / COMPLETE[0].name / "sensitivity.json").read_text())
+    report["rows"] = [row for row in report["rows"] if row["config"] in kept]
+    report["per_cell"] = {pair: {c: p for c, p in cells.items() if c in kept} for pair, cells in report["per_cell"].items()}
+    report["configs"] = 3
+    report["works"] = {arm: sum(r["works"] for r in report["rows"] if r["arm"] == arm) for arm in report["works"]}
+    sides = json.loads((RESULTS / COMPLETE[0].name / "sides.json").read_text())
+    task = TASKS["MinAtar/Breakout-v1"]
+    (tmp_path / task.name).mkdir()
+    (tmp_path / task.name / "sensitivity.json").write_text(json.dumps(report))
+    (tmp_path / task.name / "sides.json").write_text(json.dumps({"fast": sides["fast"]}))
+    medians, _, by_side, notes = off_tune_tables.tables(task, tmp_path, PAGE)
+    names = [line.split(" | ")[0].removeprefix("| ") for line in medians.splitlines()[2:]]
+    assert names == ["entry", "learning rate × 4", "target period × 1/10", "configurations that work"]
+    assert medians.splitlines()[-1].endswith(" of 3 |")
+    header, _, first, *_ = by_side.splitlines()
+    assert header == "| pair | fast side (3 configurations) | predicted |"
+    assert first.endswith("| 0.60 / 0.55 |")  # the page's Breakout fast-side prediction for recommended > DQN
+    assert "(predicted 2 / 3 / 3)" in notes  # the page's Breakout counts
