@@ -105,15 +105,15 @@ def test_a_short_cell_read_from_another_grid_has_that_grids_settings(short):
     """A short cell whose settings come from another grid (its entry's) stands for its own grid only while that
     grid's committed settings are the same."""
     own = short.folder / "grid.json"
+    source = json.loads((RESULTS / short.settings / "grid.json").read_text())
     keys = ("env", "setting", "params", "conf_dir")
     if own.exists():  # once the grid runs: its setting must be the one the short cell was recorded with
-        saved, source = (json.loads(path.read_text()) for path in (own, RESULTS / short.settings / "grid.json"))
+        saved = json.loads(own.read_text())
         assert {k: saved.get(k) for k in keys} == {k: source.get(k) for k in keys}, (short.grid, short.settings)
     from benchmarks.off_tune import TASKS  # here, not above: `--record` runs this file with the grids' code
 
     # and before: the grid's planned command runs the same env and setting, with nothing more
     task = next(task for task in TASKS.values() if task.name == short.grid)
-    source = json.loads((RESULTS / short.settings / "grid.json").read_text())
     assert task.env == source["env"] and task.reference == short.settings and not source["params"]
     command = task.command(Path("runs"))
     assert command[command.index("--setting") + 1] == source["setting"], command
