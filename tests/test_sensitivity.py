@@ -116,3 +116,28 @@ def test_the_command_and_its_errors(tmp_path):
     assert wrong.returncode == 2 and "the grid's arms are dqn, tedqn" in wrong.stderr
     done = subprocess.run([*command, "--pair", "tedqn", "dqn"], capture_output=True, text=True)
     assert done.returncode == 0 and "Configurations that work: dqn 2 of 2, tedqn 1 of 2" in done.stdout
+
+
+def test_the_aggregate_weighs_each_configuration_alike_where_grids_have_different_numbers(tmp_path):
+    """As the off-tune study's MinAtar grids (3 configurations) beside the low-dimensional ones (6): the aggregate's
+    P is the mean over every cell, not the mean of each task's P (control: the two differ on these grids)."""
+    lr16 = "learning_rate=0.0368"
+    dqn16, tedqn16 = [200, 220, 240, 260, 280], [300] * 5  # grid a's third configuration
+    b = {"dqn": [500, 500, 490, 480, 500], "tedqn": [100, 120, 130, 110, 140]}  # grid b: the entry only
+    write_grid(tmp_path / "a", {**FINALS, f"dqn@{lr16}": dqn16, f"tedqn@{lr16}": tedqn16})
+    write_grid(tmp_path / "b", b)
+    for grid in ("a", "b"):
+        make_sensitivity(tmp_path / grid, ("learning_rate",), [("tedqn", "dqn")], names={}, reps=200)
+    summary = make_sensitivity_aggregate([str(tmp_path / "a"), str(tmp_path / "b")], tmp_path / "all",
+                                         [("tedqn", "dqn")], names={}, reps=200)  # fmt: skip
+    a_cells = [p_improvement(FINALS["tedqn"], FINALS["dqn"]), p_improvement(FINALS[f"tedqn@{LR4}"], FINALS[f"dqn@{LR4}"]),
+               p_improvement(tedqn16, dqn16)]  # fmt: skip
+    b_cells = [p_improvement(b["tedqn"], b["dqn"])]
+    per_cell = np.mean(a_cells + b_cells)
+    per_task = np.mean([np.mean(a_cells), np.mean(b_cells)])
+    assert abs(per_cell - per_task) > 0.05  # control: the weighting is visible on these grids
+    over = summary["over_cells"]["tedqn > dqn"]["finals"]
+    assert over["point"] == pytest.approx(per_cell) and over["cells"] == 4
+    assert [task["configs"] for task in summary["tasks"]] == [3, 1]
+    task_points = [task["p"]["tedqn > dqn"]["point"] for task in summary["tasks"]]
+    assert task_points == pytest.approx([np.mean(a_cells), np.mean(b_cells)])
